@@ -8,10 +8,11 @@ re-expansion reference (lammps_plugin.bem.reference) where one exists, otherwise
 converged fine run (stated per table).  Times are medians of repeated solves measured side by
 side in this run (the machine is shared: compare ratios, not absolute seconds).
 
-Covered now (issue 6): resolution (patches per particle), GMRES tolerance, warm vs cold start,
-on two spheres near contact and on a static 50-particle agglomerate, plus the extreme-case
-table of analysis/extreme_cases.py.  Not yet covered: the BEM update interval measured on the
-dynamics of a kappa_p = 10 impact, and the paper's own discretization as a method point.
+Covered (issue 6): resolution (patches per particle) on two spheres near contact, a static
+50-particle agglomerate and a short 50-particle impact; GMRES tolerance; warm vs cold start;
+the method itself (paper's discretization, project default, exact reference as a solver);
+treecode knobs; the BEM update interval and the adaptive update rule on the dynamics; energy
+conservation; and the extreme-case table of analysis/extreme_cases.py.
 """
 from __future__ import annotations
 
@@ -124,36 +125,136 @@ def agglomerate_tables(quick):
         rows.append(dict(workload="50-particle agglomerate, moved by 0.5 % rp", knob="start", value=label,
                          force_err=float("nan"), force_rms=float("nan"), u_err=float("nan"), time_s=t,
                          iterations=res.iterations, default=(label == "warm")))
-    return rows
+    return rows, (x, q, fine)
 
 
 def interval_rows(quick):
-    """BEM update interval, error on the dynamics of a short kappa_p = 10 impact (vs every step)."""
+    """BEM update interval and the adaptive rule, error on the dynamics of a short kappa_p = 10
+    impact (vs every step)."""
     import update_interval
 
     tmax = 1e-6 if quick else 4e-6
-    rows = update_interval.study(tmax=tmax, kappa_p=10.0, intervals=(1, 10, 40) if quick else (1, 10, 20, 40, 80))
+    rows = update_interval.study(tmax=tmax, kappa_p=10.0, intervals=(1, 10, 40) if quick else (1, 10, 20, 40, 80),
+                                 adaptive=(3e-3,) if quick else (1e-3, 3e-3, 1e-2))
     for r in rows:
-        r["default"] = r["interval"] == 40
+        r["default"] = r["interval"] == 40 and r["adapt"] == 0
         r["us_per_sim_us"] = r["wall_s"] / (tmax * 1e6)
     return rows, tmax
 
 
-def pareto_plot(rows, path):
+def impact_resolution_rows(quick):
+    """Patches per particle on the 50-particle impact workload (kappa_p = 10, every 40 steps):
+    final positions against the same run at 800 nodes."""
+    import update_interval
+
+    tmax = 1e-6 if quick else 4e-6
+    patches = (72, 392) if quick else (72, 200, 392)
+    rows = update_interval.run_rules([("800 nodes", 40, 0.0, 800)] + [(f"{n} nodes", 40, 0.0, n) for n in patches],
+                                     tmax=tmax, kappa_p=10.0)[1:]
+    for r in rows:
+        r["default"] = r["npatch"] == DEFAULT_PATCHES
+        r["us_per_sim_us"] = r["wall_s"] / (tmax * 1e6)
+        r["bem_per_update_s"] = r["bem_s"] / max(1, r["updates"])
+    return rows, tmax
+
+
+def method_rows(quick):
+    """The method itself on two spheres near contact: the paper's discretization (flat
+    patches, centroid collocation, I_ii = 0, dense), the project's default, and the exact
+    reference (multipole re-expansion) used as a solver at a working tolerance."""
+    import paper_bem
+    from lammps_plugin import bem
+    from lammps_plugin.bem.reference import solve_reference
+
+    rows = []
+    for (s1, s2) in ((1, -1), (1, 3)):
+        c, q, ref, scale = two_sphere_reference(0.06, s1, s2, 10.0)
+        wl = f"2 spheres, gap 0.06 rp, κp=10, ({s1}σ0, {s2}σ0)"
+        uref = ref.interaction_energy
+        for n in ((392,) if quick else (392, 1568)):
+            t, F = timed(lambda: paper_bem.solve(c, RP, q, 10.0, n_patches=n), 1)
+            rows.append(dict(workload=wl, knob="method", value=f"paper (flat, I_ii = 0), {n} patches",
+                             force_err=abs(F[1, 2] - ref.forces[1, 2]) / scale, u_err=float("nan"), time_s=t,
+                             default=False))
+        t, res = timed(lambda: bem.solve(c, np.full(2, RP), q, 10.0, n_patches=DEFAULT_PATCHES, tol=DEFAULT_TOL), 3)
+        rows.append(dict(workload=wl, knob="method", value=f"project (spectral), {DEFAULT_PATCHES} nodes",
+                         force_err=abs(res.forces[1, 2] - ref.forces[1, 2]) / scale,
+                         u_err=abs(res.interaction_energy - uref) / abs(uref), time_s=t, default=True))
+        for tol in (1e-4, 1e-6):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                t, r2 = timed(lambda: solve_reference(c, RP, q, 10.0, tol=tol), 3)
+            rows.append(dict(workload=wl, knob="method", value=f"exact reference, tol {tol:g}",
+                             force_err=abs(r2.forces[1, 2] - ref.forces[1, 2]) / scale,
+                             u_err=abs(r2.interaction_energy - uref) / abs(uref), time_s=t, default=False))
+    return rows
+
+
+def agglomerate_method_rows(quick, x, q, fine):
+    """Project default vs the exact reference as a solver on the static 50-particle agglomerate."""
+    from lammps_plugin import bem
+    from lammps_plugin.bem.reference import solve_reference
+
+    radii = np.full(len(x), RP)
+    fscale = np.abs(fine.forces).max()
+    rows = []
+    runs = [("project (spectral), 392 nodes, tol 1e-4",
+             lambda: bem.solve(x, radii, q, 10.0, n_patches=DEFAULT_PATCHES, tol=DEFAULT_TOL), True)]
+    if not quick:   # ~450 s on 2 cores: the reference is not a production method for N = 50
+        runs.append(("exact reference, tol 1e-4", lambda: solve_reference(x, radii, q, 10.0, tol=1e-4), False))
+    for label, fn, dflt in runs:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            t, res = timed(fn, 1)
+        e = np.linalg.norm(res.forces - fine.forces, axis=1) / fscale
+        rows.append(dict(workload="50-particle agglomerate, κp=10, cold solve", knob="method", value=label,
+                         force_err=float(e.max()), force_rms=float(np.sqrt((e**2).mean())),
+                         u_err=abs(res.interaction_energy - fine.interaction_energy) / abs(fine.interaction_energy),
+                         time_s=t, default=dflt))
+    return rows
+
+
+def treecode_rows(quick, x):
+    """Treecode knobs (opening angle theta, expansion order p, set by its tolerance) on the
+    50-particle node set, against the direct sum."""
+    from lammps_plugin.bem import direct_field, treecode_field
+    from lammps_plugin.bem.mesh import sphere_grid
+    from lammps_plugin.bem.treecode import tol_to_params
+
+    g = sphere_grid(13)
+    pts = (x[:, None, :] + RP * g.nodes[None]).reshape(-1, 3)
+    rng = np.random.default_rng(0)
+    w = rng.normal(size=len(pts)) * 1e-15
+    t_d, Ed = timed(lambda: direct_field(pts, w), 1 if quick else 3)
+    scale = np.linalg.norm(Ed, axis=1).max()
+    rows = [dict(workload=f"field of {len(pts)} nodes (50 spheres)", knob="direct sum", value="-", theta="-", order="-",
+                 force_err=0.0, time_s=t_d, default=False)]
+    for tol in ((1e-2, 1e-4) if quick else (1e-2, 1e-3, 1e-4, 1e-6)):
+        th, p = tol_to_params(tol)
+        t, E = timed(lambda: treecode_field(pts, w, tol=tol), 1 if quick else 3)
+        rows.append(dict(workload=f"field of {len(pts)} nodes (50 spheres)", knob="treecode tol", value=tol, theta=th,
+                         order=p, force_err=float(np.linalg.norm(E - Ed, axis=1).max() / scale), time_s=t,
+                         default=False))
+    return rows
+
+
+def pareto_plot(rows, path, knob="n_patches"):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5, 3.8))
-    for wl in sorted({r["workload"] for r in rows if r["knob"] == "n_patches"}):
-        sel = [r for r in rows if r["workload"] == wl and r["knob"] == "n_patches"]
-        ax.loglog([r["time_s"] for r in sel], [r["force_err"] for r in sel], "o-", label=wl, ms=4)
+    for wl in sorted({r["workload"] for r in rows if r["knob"] == knob}):
+        sel = [r for r in rows if r["workload"] == wl and r["knob"] == knob]
+        ax.loglog([r["time_s"] for r in sel], [max(r["force_err"], 1e-12) for r in sel],
+                  "o-" if knob == "n_patches" else "o", label=wl, ms=4)
         for r in sel:
-            ax.annotate(str(r["value"]) + ("*" if r["default"] else ""), (r["time_s"], r["force_err"]), fontsize=6)
+            ax.annotate(str(r["value"]) + ("*" if r["default"] else ""), (r["time_s"], max(r["force_err"], 1e-12)),
+                        fontsize=5)
     ax.set_xlabel("time per solve [s]")
     ax.set_ylabel("max force error (relative)")
-    ax.set_title("resolution: error vs run time (* = default)", fontsize=8)
+    ax.set_title(f"{'resolution' if knob == 'n_patches' else knob}: error vs run time (* = default)", fontsize=8)
     ax.legend(fontsize=5)
     fig.tight_layout()
     fig.savefig(path, dpi=150)
@@ -168,7 +269,7 @@ def fmt_table(rows, cols):
             v = r.get(key, "")
             if isinstance(v, float):
                 v = "–" if math.isnan(v) else (f"{v:.2e}" if key not in ("time_s", "wall_s", "us_per_sim_us") else f"{v:.3f}")
-            if key in ("value", "interval") and r.get("default"):
+            if key in ("value", "interval", "rule", "npatch") and r.get("default"):
                 v = f"**{v}** (default)"
             cells.append(str(v))
         body += "| " + " | ".join(cells) + " |\n"
@@ -182,8 +283,13 @@ def build(out: Path, quick: bool) -> str:
     t0 = time.perf_counter()
     res_rows = resolution_table(quick)
     tol_rows = tolerance_table(quick)
-    agg_rows = agglomerate_tables(quick)
+    agg_rows, (x50, q50, fine50) = agglomerate_tables(quick)
     pareto_plot(res_rows + agg_rows, out / "pareto_resolution.png")
+    meth_rows = method_rows(quick)
+    meth_rows += agglomerate_method_rows(quick, x50, q50, fine50)
+    pareto_plot(meth_rows, out / "pareto_method.png", knob="method")
+    tree_rows = treecode_rows(quick, x50)
+    imp_rows, imp_tmax = impact_resolution_rows(quick)
     ext_text, _ = extreme_cases.report(quick)
     int_rows, int_tmax = interval_rows(quick)
     import energy_check
@@ -204,10 +310,34 @@ def build(out: Path, quick: bool) -> str:
           "## GMRES tolerance", "", fmt_table(tol_rows, cols),
           "## 50-particle agglomerate: resolution, warm vs cold start", "",
           fmt_table(agg_rows, cols[:4] + [("RMS force error", "force_rms")] + cols[4:]),
-          "## BEM update interval (error on the dynamics)", "",
+          "## The method itself", "",
+          "The paper's discretization (analysis/paper_bem.py: flat triangles, centroid collocation, I_ii = 0, "
+          "dense solve), the project's spectral default, and the exact multipole reference "
+          "(lammps_plugin.bem.reference) used as a solver at a working tolerance. Two-sphere errors against the "
+          "reference at tol 1e-9; agglomerate errors against the project at 800 nodes, tol 1e-9.", "",
+          fmt_table(meth_rows, [("workload", "workload"), ("method", "value"), ("max force error", "force_err"),
+                                ("RMS force error", "force_rms"), ("U_inter error", "u_err"), ("time [s]", "time_s")]),
+          "![method: error vs time](pareto_method.png)", "",
+          "## Treecode knobs (verification path)", "",
+          "Field of unit-weight random charges on the 50-particle node set; the tolerance sets the opening angle θ "
+          "and the expansion order p (lammps_plugin.bem.treecode.tol_to_params). Error: max |ΔE| / max |E| "
+          "against the direct numba sum. The production BEM path needs no point sums (pair translations instead).",
+          "",
+          fmt_table(tree_rows, [("workload", "workload"), ("knob", "knob"), ("value", "value"), ("θ", "theta"),
+                                ("p", "order"), ("max field error", "force_err"), ("time [s]", "time_s")]),
+          "## 50-particle impact: patches per particle (error on the dynamics)", "",
+          f"Charged impact (κp = 10, seed 1, v_im = 0.25 m/s, {imp_tmax * 1e6:g} µs window containing the impact, "
+          "BEM every 40 steps); error = final positions against the same run at 800 nodes.", "",
+          fmt_table(imp_rows, [("patches", "npatch"), ("updates", "updates"), ("BEM s per update", "bem_per_update_s"),
+                               ("max Δx / r_p", "max_dx_over_rp"), ("RMS Δx / r_p", "rms_dx_over_rp"),
+                               ("wall [s]", "wall_s"), ("wall s per simulated µs", "us_per_sim_us")]),
+          "## BEM update interval and the adaptive rule (error on the dynamics)", "",
           f"Charged impact (κp = 10, seed 1, v_im = 0.25 m/s, impact inside a {int_tmax * 1e6:g} µs window); "
-          "error = final positions against updating every step.", "",
-          fmt_table(int_rows, [("every N steps", "interval"), ("updates", "updates"),
+          "error = final positions against updating every step. `adapt EPS` = callback every 20 steps, re-solve "
+          "only once a pair moved by EPS of its surface distance + r_p (lammps_plugin/update_rule.py). This window "
+          "is the stiffest phase (all particles decelerating at the wall); the rule saves most where nothing moves "
+          "relative to anything else (free flight, resting fragments).", "",
+          fmt_table(int_rows, [("rule", "rule"), ("updates", "updates"),
                                ("max Δx / r_p", "max_dx_over_rp"), ("RMS Δx / r_p", "rms_dx_over_rp"),
                                ("wall [s]", "wall_s"), ("wall s per simulated µs", "us_per_sim_us")]),
           "## Energy conservation (damping, adhesion, friction off)", "",
@@ -215,9 +345,7 @@ def build(out: Path, quick: bool) -> str:
           "energy (pairs and wall, from the dumped positions) + U_inter. Stated bound: |E − E0| ≤ 1e-4 KE0.", "",
           fmt_table(energy_rows, [("κp", "kappa_p"), ("max |E − E0| / KE0", "drift"), ("bound", "bound"),
                                   ("met", "ok")]).replace("|E − E0|", "ΔE"),
-          "## Stiff and extreme cases", "", ext_text,
-          "Not yet in this report: the paper's own discretization (centroid collocation, I_ii = 0) as a "
-          "method point, and a 50-particle impact workload for the resolution knobs.", ""]
+          "## Stiff and extreme cases", "", ext_text, ""]
     text = "\n".join(md)
     (out / "accuracy_report.md").write_text(text)
     return text

@@ -14,7 +14,9 @@ Rules (stated, and tested in tests/test_impact_stats.py):
 * same-/opposite-sign contacts from the per-atom charges q (``atoms.dump``); f_C = (N - N_0)/N_0
   with N_0 at the first frame (Eq. 32); undefined (NaN) when N_0 = 0 (neutral runs);
 * Delta U / U0, U0 = 2 pi r_p^3 sigma0^2 / eps0 (Fig. 11b), from thermo ``v_uinter``;
-* R_g (Eq. 22) of the largest fragment at the final frame, in units of r_pc;
+* R_g (Eq. 22) of the largest fragment at the final frame, in units of r_pc, and its
+  mass-radius fractal dimension D_f (lammps_plugin.agglomerate.fractal_dimension; NaN for
+  fragments of fewer than 10 particles);
 * normal contact forces F_n / F_C at the final frame, F_C = 3 pi gamma R, R = r_pc / 2.
 """
 from __future__ import annotations
@@ -32,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import clusters  # noqa: E402
 
 EPS0 = 8.8541878128e-12
+DF_MIN_PARTICLES = 10   # a mass-radius fit needs a ball that holds several particles
 
 
 def thermo_column(log: Path, name: str) -> np.ndarray:
@@ -108,10 +111,13 @@ class ImpactStats:
         big = np.bincount(labels).argmax()
         x = self.universe.trajectory[-1].positions.astype(float)  # raw dump units (m), shifted by the box origin
         x = x[np.argsort(self.universe.atoms.ids)]
-        from lammps_plugin.agglomerate import radius_of_gyration
+        from lammps_plugin.agglomerate import fractal_dimension, radius_of_gyration
 
         r["largest_fragment"] = int((labels == big).sum())
         r["rg_largest_over_rpc"] = radius_of_gyration(x[labels == big]) / self.rpc
+        # mass-radius D_f (Sec. II E) of the largest fragment; NaN below DF_MIN_PARTICLES
+        r["df_largest"] = (fractal_dimension(x[labels == big], np.full(r["largest_fragment"], self.rpc))[0]
+                           if r["largest_fragment"] >= DF_MIN_PARTICLES else float("nan"))
         F_C = 3 * math.pi * self.gamma * self.rpc / 2
         fn = rows[np.any(rows[:, 3:] != 0.0, axis=1), 3] / F_C
         self.fn_over_fc = fn
@@ -133,7 +139,7 @@ def main(argv=None):
     a = p.parse_args(argv)
     stats = [ImpactStats(r).run() for r in a.runs]
     keys = ["vim", "rot", "charged", "kappa_p", "n_agg_max", "n_agg", "theta_fr", "f_C_id", "f_C_op", "dU_over_U0",
-            "rg_largest_over_rpc"]
+            "rg_largest_over_rpc", "df_largest"]
     print(" ".join(f"{k:>11}" for k in keys))
     for s in stats:
         print(" ".join(f"{s.results[k]:>11.4g}" if isinstance(s.results[k], float) else f"{str(s.results[k]):>11}"

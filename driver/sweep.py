@@ -17,9 +17,10 @@ removed and redone, never counted.  Runs execute on a local process pool
 (``--workers``) or, with ``--scheduler``, on a ``dask.distributed`` cluster (the same
 run function; ``--scheduler local`` starts a LocalCluster).  Results:
 ``results.csv`` (one row per run, from analysis/impact_stats.py) and ``theta_fr.csv``
-(Theta_fr mean and standard deviation per (v_im, case), and
+(mean and standard deviation over the parallel runs per (v_im, case) of Theta_fr,
+f_C,id, f_C,op, Delta U/U0, D_f of the largest fragment, and
 DeltaTheta_fr = Theta_fr,neutral - Theta_fr,case, Eq. 26); ``--plot`` writes the
-paper's Fig. 7(a)/(b) as PNGs.
+paper's Figs. 6, 7(a)/(b) and 11(a)/(b) as PNGs.
 """
 from __future__ import annotations
 
@@ -41,10 +42,11 @@ def main(argv=None):
     p.add_argument("sweep", help="sweep description (JSON)")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--scheduler", help="dask.distributed scheduler address, or 'local' for a LocalCluster")
-    p.add_argument("--plot", action="store_true")
+    p.add_argument("--plot", action="store_true", help="Figs. 6, 7(a,b), 11(a,b) as PNGs in the sweep folder")
+    p.add_argument("--fig6-vim", type=float, default=0.2, help="v_im of the N_agg(t) plot (Fig. 6) [m/s]")
     p.add_argument("--dry-run", action="store_true", help="list the runs and exit")
     a = p.parse_args(argv)
-    from lammps_plugin.sweep import expand, plot, run_sweep
+    from lammps_plugin.sweep import expand, plot, plot_nagg, run_sweep
 
     spec = json.loads(Path(a.sweep).read_text())
     if a.dry_run:
@@ -52,15 +54,18 @@ def main(argv=None):
             print(j["name"], j["variables"])
         return 0
     rows, agg = run_sweep(spec, a.workers, a.scheduler)
-    print(f"{'v_im':>6} {'case':>12} {'runs':>5} {'Theta_fr':>18} {'DeltaTheta_fr':>14}")
+    print(f"{'v_im':>6} {'case':>10} {'runs':>4} {'Theta_fr':>15} {'DTheta_fr':>9} {'f_C,id':>7} {'f_C,op':>7} "
+          f"{'dU/U0':>15} {'D_f':>5}")
     for r in agg:
-        print(f"{r['vim']:6.3f} {r['case']:>12} {r['n_runs']:5d} {r['theta_fr_mean']:8.3f} +- {r['theta_fr_std']:5.3f} "
-              f"{r['delta_theta_fr']:14.3f}")
+        print(f"{r['vim']:6.3f} {r['case']:>10} {r['n_runs']:4d} {r['theta_fr_mean']:6.3f} +- {r['theta_fr_std']:5.3f} "
+              f"{r['delta_theta_fr']:9.3f} {r['f_C_id_mean']:7.3f} {r['f_C_op_mean']:7.3f} "
+              f"{r['dU_over_U0_mean']:6.2f} +- {r['dU_over_U0_std']:5.2f} {r['df_largest_mean']:5.2f}")
     out = Path(spec["out"]) if Path(spec["out"]).is_absolute() else ROOT / spec["out"]
     print(f"tables: {out / 'results.csv'}, {out / 'theta_fr.csv'}")
     if a.plot:
-        plot(agg, out)
-        print(f"plots: {out / 'fig7a_theta_fr.png'}, {out / 'fig7b_delta_theta_fr.png'}")
+        paths = plot(agg, out)
+        f6 = plot_nagg(out, a.fig6_vim)
+        print("plots:", ", ".join(str(p) for p in paths + ([f6] if f6 else [])))
     return 0
 
 

@@ -11,6 +11,10 @@ as the paper holds them for dt_E.  The interaction energy U_inter (Eq. D3) goes 
 LAMMPS's global energy (thermo ``f_bem`` and ``pe``); if the deck declares the internal
 variables ``bem_iter``, ``bem_res``, ``bem_sec`` they receive the last update's GMRES
 iterations, residual and wall time (thermo ``v_bem_iter`` ...).
+With ``bem_adapt`` = EPS > 0 a callback re-solves only once the particles have moved
+relative to each other by EPS (:mod:`.update_rule`) and otherwise re-applies the
+last forces: nothing is solved in free flight, in a resting agglomerate, or for
+fragments that drift apart slowly.
 
 Torques are not injected: the free charge of every particle is uniform and the
 particles are isotropic spheres, so the electrostatic free energy is invariant
@@ -40,6 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from . import update_rule
 from .charges import exponential_surface_charges, net_charges
 
 EPS0 = 8.8541878128e-12  # vacuum permittivity [F/m]
@@ -109,6 +114,8 @@ class BEMSettings:
     sigma0: float = 5e-6         # characteristic charge density [C/m^2]
     charge_seed: int = 1         # realization of Eq. 23
     rp: float = 10e-6            # patch-shell radius [m]
+    adapt: float = 0.0           # adaptive rule (update_rule.py): re-solve only when the pair
+                                 # motion measure reaches this; 0 = at every callback
 
     @classmethod
     def from_lammps(cls, lmp):
@@ -120,7 +127,8 @@ class BEMSettings:
 
         s = cls()
         names = dict(kappa_p="kappa_p", kappa_0="kappa_0", n_patches="npatch", tol="gmres_tol",
-                     every="bem_every", sigma0="sigma0", charge_seed="charge_seed", rp="rp")
+                     every="bem_every", sigma0="sigma0", charge_seed="charge_seed", rp="rp",
+                     adapt="bem_adapt")
         for attr, name in names.items():
             val = var(name, getattr(s, attr))
             setattr(s, attr, int(round(val)) if attr in ("n_patches", "every", "charge_seed") else val)
@@ -132,9 +140,10 @@ class BEMSettings:
                   ("npatch", self.n_patches >= 2, ">= 2"), ("gmres_tol", 0 < self.tol < 1, "in (0, 1)"),
                   ("bem_every", self.every >= 1, ">= 1"), ("sigma0", self.sigma0 >= 0, ">= 0 C/m^2"),
                   ("charge_seed", self.charge_seed >= 0, ">= 0"),
-                  ("rp", self.rp > 0, "> 0 m")]
+                  ("rp", self.rp > 0, "> 0 m"), ("bem_adapt", 0 <= self.adapt <= 0.1, "in [0, 0.1]")]
         for name, ok, allowed in checks:
-            value = getattr(self, {"npatch": "n_patches", "gmres_tol": "tol", "bem_every": "every"}.get(name, name))
+            value = getattr(self, {"npatch": "n_patches", "gmres_tol": "tol", "bem_every": "every",
+                                   "bem_adapt": "adapt"}.get(name, name))
             if not ok or not math.isfinite(value):
                 raise ValueError(f"{name}: value {value!r} is out of range; allowed: {allowed}")
 
@@ -157,6 +166,8 @@ class Coupling:
     residuals: list = field(default_factory=list)
     last_energy: float = 0.0
     last_forces: np.ndarray | None = None
+    last_positions: np.ndarray | None = None   # sorted by id, at the last solve [m]
+    n_skipped: int = 0
     report_stats: bool = False
 
     def __call__(self, caller, ntimestep, nlocal, tag, x, f):
@@ -174,6 +185,13 @@ class Coupling:
                     f"step {ntimestep}: patch shells of atoms {ids[order][i]} and {ids[order][j]} intersect "
                     f"(centre distance {d:.6g} m < 2 rp = {2 * self.settings.rp:.6g} m; contact overlap exceeds "
                     f"2 dbl: the double-shell model needs a thicker buffer or a smaller impact velocity)")
+            if self.last_forces is not None and not update_rule.needs_update(
+                    pos, self.last_positions, self._radii, self.settings.rp, self.settings.adapt):
+                out = np.empty_like(self.last_forces)     # nothing moved enough: hold the forces
+                out[order] = self.last_forces
+                f[:nlocal] = out
+                self.n_skipped += 1
+                return
             forces, energy = self.compute(pos)
             if not np.all(np.isfinite(forces)) or not math.isfinite(energy):
                 raise FloatingPointError(f"step {ntimestep}: non-finite electrostatic forces")
@@ -181,6 +199,7 @@ class Coupling:
             out[order] = forces
             f[:nlocal] = out
             self.last_forces = forces
+            self.last_positions = pos
             self.last_energy = energy
             self.lmp.fix_external_set_energy_global(self.fix_id, energy)
             self.n_updates += 1
@@ -199,6 +218,10 @@ class Coupling:
         finally:
             self.bem_time_s += time.perf_counter() - t0
 
+    @property
+    def _radii(self) -> np.ndarray:
+        return np.full(len(self.ids), self.settings.rp)
+
     def compute(self, pos: np.ndarray):
         """Forces (N, 3) [N] and U_inter [J] at sorted-by-id positions ``pos`` [m]."""
         q = self.charges
@@ -215,6 +238,7 @@ class Coupling:
             "bem_mode": self.mode,
             "bem_time_s": self.bem_time_s,
             "n_bem_updates": self.n_updates,
+            "n_bem_skipped": self.n_skipped,
             "gmres_iterations_mean": float(it.mean()) if it.size else 0.0,
             "gmres_iterations_max": int(it.max()) if it.size else 0,
             "gmres_residual_max": float(np.max(self.residuals)) if self.residuals else 0.0,

@@ -50,6 +50,7 @@ RANGES = {
     "npatch": (lambda x: x >= 2 and x == int(x), "an integer >= 2"),
     "gmres_tol": (lambda x: 0 < x < 1, "in (0, 1)"),
     "bem_every": (lambda x: x >= 1 and x == int(x), "an integer >= 1"),
+    "bem_adapt": (lambda x: 0 <= x <= 0.1, "in [0, 0.1]"),
     "sigma0": (lambda x: x >= 0, ">= 0 C/m^2"),
     "charge_seed": (lambda x: x >= 0 and x == int(x), "an integer >= 0"),
     "tmax": (lambda x: x > 0, "> 0 s"),
@@ -196,7 +197,7 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
         if k in ("data",) and v and not Path(_substitute(v, values)).exists():
             raise DeckError(f"data: data file {_substitute(v, values)} does not exist")
 
-    out_dir = Path(out_dir) if out_dir else _new_run_dir(deck.stem)
+    out_dir = Path(out_dir).resolve() if out_dir else _new_run_dir(deck.stem)
     out_dir.mkdir(parents=True, exist_ok=True)
     cwd = os.getcwd()
     os.chdir(out_dir)

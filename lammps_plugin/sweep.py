@@ -10,6 +10,8 @@ import shutil
 import sys
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -49,24 +51,41 @@ def run_one(deck: str, out: str, job: dict) -> dict:
             shutil.rmtree(final)
         run_deck(Path(deck), job["variables"], partial, progress=False, checkpoint_every=0)
         partial.rename(final)
-    row = impact_stats.ImpactStats(final).run().results
-    row.update(case=job["case"], name=job["name"])
+    st = impact_stats.ImpactStats(final).run()
+    row = st.results
+    row.update(case=job["case"], name=job["name"], wall_time_s=st.summary["wall_time_s"],
+               steps=st.summary["steps"], n_bem_updates=st.summary.get("n_bem_updates", 0))
     return row
 
 
-def aggregate(rows: list[dict]) -> list[dict]:
-    """Theta_fr mean/std per (vim, case) and DeltaTheta_fr against the case named 'neutral'."""
-    import numpy as np
+#: per-run results averaged per (v_im, case) by :func:`aggregate` (mean and std over runs)
+AGGREGATED = ("theta_fr", "f_C_id", "f_C_op", "dU_over_U0", "df_largest", "n_agg_max")
 
+
+def _vim(row) -> float:
+    """The row's impact velocity; 0.0 for decks without one (e.g. restructure.lmp)."""
+    v = row.get("vim")
+    return 0.0 if v in (None, "") else float(v)
+
+
+def aggregate(rows: list[dict]) -> list[dict]:
+    """Per (vim, case): mean and std over runs of each of AGGREGATED (NaN-aware; std is the
+    population standard deviation over the parallel runs) and DeltaTheta_fr (Eq. 26)
+    against the case named 'neutral'."""
     out = []
-    keys = sorted({(float(r["vim"]), r["case"]) for r in rows})
-    neu = {v: np.mean([r["theta_fr"] for r in rows if float(r["vim"]) == v and r["case"] == "neutral"])
+    keys = sorted({(_vim(r), r["case"]) for r in rows})
+    neu = {v: np.mean([r["theta_fr"] for r in rows if _vim(r) == v and r["case"] == "neutral"])
            for v, c in keys if c == "neutral"}
     for v, c in keys:
-        th = np.array([r["theta_fr"] for r in rows if float(r["vim"]) == v and r["case"] == c])
-        out.append({"vim": v, "case": c, "n_runs": len(th), "theta_fr_mean": float(th.mean()),
-                    "theta_fr_std": float(th.std()),
-                    "delta_theta_fr": float(neu[v] - th.mean()) if v in neu else float("nan")})
+        sel = [r for r in rows if _vim(r) == v and r["case"] == c]
+        row = {"vim": v, "case": c, "n_runs": len(sel)}
+        for k in AGGREGATED:
+            x = np.array([float(r.get(k, "nan")) for r in sel])
+            ok = np.isfinite(x)
+            row[f"{k}_mean"] = float(x[ok].mean()) if ok.any() else float("nan")
+            row[f"{k}_std"] = float(x[ok].std()) if ok.any() else float("nan")
+        row["delta_theta_fr"] = float(neu[v] - row["theta_fr_mean"]) if v in neu else float("nan")
+        out.append(row)
     return out
 
 
@@ -107,32 +126,97 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
     return rows, agg
 
 
-def plot(agg: list[dict], out: Path):
+def _errorbar_plot(agg, cases, key, ylabel, path, std=True, zero=False):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    cases = sorted({a["case"] for a in agg}, key=lambda c: (c != "neutral", c))
     fig, ax = plt.subplots(figsize=(4.5, 3.5))
     for c in cases:
         sel = [a for a in agg if a["case"] == c]
-        ax.errorbar([a["vim"] for a in sel], [a["theta_fr_mean"] for a in sel],
-                    yerr=[a["theta_fr_std"] for a in sel], marker="o", capsize=3, label=c)
+        ax.errorbar([a["vim"] for a in sel], [a[f"{key}_mean"] if f"{key}_mean" in a else a[key] for a in sel],
+                    yerr=[a[f"{key}_std"] for a in sel] if std else None, marker="o", capsize=3, label=c)
+    if zero:
+        ax.axhline(0, color="grey", lw=0.8)
     ax.set_xlabel("$v_{im}$ [m/s]")
-    ax.set_ylabel(r"$\Theta_{fr}$")
+    ax.set_ylabel(ylabel)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "fig7a_theta_fr.png", dpi=150)
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+
+
+def plot(agg: list[dict], out: Path) -> list[Path]:
+    """The paper's Fig. 7(a)/(b) and Fig. 11(a)/(b) from :func:`aggregate`'s rows (error
+    bars: standard deviation over the parallel runs; Fig. 11a without, as in the paper)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    cases = sorted({a["case"] for a in agg}, key=lambda c: (c != "neutral", c))
+    charged = [c for c in cases if c != "neutral"]
+    paths = [out / n for n in ("fig7a_theta_fr.png", "fig7b_delta_theta_fr.png", "fig11a_f_C.png",
+                               "fig11b_delta_U.png")]
+    _errorbar_plot(agg, cases, "theta_fr", r"$\Theta_{fr}$", paths[0])
+    _errorbar_plot(agg, charged, "delta_theta_fr", r"$\Delta\Theta_{fr} = \Theta_{fr,Neu} - \Theta_{fr,Ch}$",
+                   paths[1], std=False, zero=True)
     fig, ax = plt.subplots(figsize=(4.5, 3.5))
-    for c in cases:
-        if c == "neutral":
-            continue
+    for k, c in enumerate(charged):
         sel = [a for a in agg if a["case"] == c]
-        ax.plot([a["vim"] for a in sel], [a["delta_theta_fr"] for a in sel], marker="o", label=c)
+        v = [a["vim"] for a in sel]
+        ax.plot(v, [a["f_C_id_mean"] for a in sel], marker="o", ls="-", color=f"C{k}", label=f"{c}: same sign")
+        ax.plot(v, [a["f_C_op_mean"] for a in sel], marker="s", ls="--", color=f"C{k}", label=f"{c}: opposite sign")
     ax.axhline(0, color="grey", lw=0.8)
     ax.set_xlabel("$v_{im}$ [m/s]")
-    ax.set_ylabel(r"$\Delta\Theta_{fr}$")
+    ax.set_ylabel("$f_{C,id}$, $f_{C,op}$")
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(paths[2], dpi=150)
+    plt.close(fig)
+    _errorbar_plot(agg, charged, "dU_over_U0", r"$\Delta U/(2\pi r_p^3\sigma_0^2/\varepsilon_0)$", paths[3],
+                   zero=True)
+    return paths
+
+
+def plot_nagg(out: Path, vim: float, rot: int = 0, charge_seed: int = 1) -> Path | None:
+    """Fig. 6: N_agg(t) of each case at one (v_im, impact point, charge realization)."""
+    import json
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if str(ROOT / "analysis") not in sys.path:
+        sys.path.insert(0, str(ROOT / "analysis"))
+    import clusters
+
+    out = Path(out)
+    fig, ax = plt.subplots(figsize=(4.8, 3.5))
+    found = False
+    for run in sorted(out.glob("*__*")):
+        if run.name.endswith(".partial") or not (run / "summary.json").exists():
+            continue
+        s = json.loads((run / "summary.json").read_text())
+        v = s["variables"]
+        if float(v.get("vim", -1)) != vim or int(float(v.get("rot", 0))) != rot or \
+                (str(v.get("charged", "0")) != "0" and int(float(v.get("charge_seed", 1))) != charge_seed):
+            continue
+        h = np.array(clusters.run_history(run, s["natoms"]), dtype=float)
+        ax.plot(h[:, 0] * s["dt_s"] * 1e3, h[:, 1], label=run.name.split("__")[0])
+        found = True
+    if not found:
+        plt.close(fig)
+        return None
+    ax.set_xlabel("t [ms]")
+    ax.set_ylabel("$N_{agg}$")
+    ax.set_title(f"$v_{{im}}$ = {vim:g} m/s", fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "fig7b_delta_theta_fr.png", dpi=150)
+    path = out / f"fig6_nagg_v{vim:g}.png"
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path

@@ -12,10 +12,12 @@ from conftest import ROOT
 
 @pytest.fixture(scope="module")
 def short_impact(tmp_path_factory):
-    out = tmp_path_factory.mktemp("impact")
+    # a relative --out, as users type it (the runner changes directory into the run folder)
+    base = tmp_path_factory.mktemp("impact")
+    out = base / "run"
     cmd = [sys.executable, str(ROOT / "driver" / "run.py"), "-var", "tmax", "3e-4", "-var", "vim", "0.25",
-           "-var", "gap0", "1e-6", "-var", "dump_every", "10000", "--out", str(out), "--no-progress"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+           "-var", "gap0", "1e-6", "-var", "dump_every", "10000", "--out", "run", "--no-progress"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=base)
     assert proc.returncode == 0, proc.stderr
     assert f"results in {out}" in proc.stdout
     return out

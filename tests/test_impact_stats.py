@@ -46,3 +46,6 @@ def test_stats_of_a_real_charged_run(tmp_path):
     # U0 normalisation: U_inter of the initial agglomerate is tens of U0 in magnitude
     assert math.isfinite(r["dU_over_U0"])
     assert 3.0 < r["rg_largest_over_rpc"] < 4.5 or r["largest_fragment"] < 50
+    # 20 us after launch the agglomerate is whole: D_f is seed 1's own 2.86 (README, Agglomerates)
+    if r["largest_fragment"] == 50:
+        assert r["df_largest"] == pytest.approx(2.86, abs=0.02)

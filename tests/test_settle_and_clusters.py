@@ -45,3 +45,45 @@ def test_fragmentation_ratio_limits():
     assert clusters.fragmentation_ratio(50, 50) == 1.0
     with pytest.raises(ValueError, match="n_agg"):
         clusters.fragmentation_ratio(51, 50)
+
+
+@pytest.mark.parametrize("frac, bonded", [(0.9, True), (1.1, False)])
+def test_bond_rule_matches_lammps_at_the_pull_off_distance(tmp_path, frac, bonded):
+    """Three spheres in LAMMPS (Table I, the deck's contact model): 1-2 touched and then pulled
+    to a surface separation of `frac` times LAMMPS's pull-off distance delta_C/9^(1/3); 3 far away.
+    Read back from the per-contact dump, the bond rule gives 2 clusters just inside the pull-off
+    distance (the contact survives) and 3 just outside; geometry alone (d > 2 r_pc) would say 3 in
+    both cases, and Marshall's rule (release at -delta_C) would say 2 in both."""
+    from lammps_plugin import new_lammps
+    from lammps_plugin.jkr import LAMMPS_RELEASE_FRACTION, effective_modulus, jkr_scales
+    from lammps_plugin.runner import INPUTS_DIR
+
+    L = new_lammps()
+    try:
+        for cmd in [f"variable inputs index {INPUTS_DIR}", f"include {INPUTS_DIR}/table1.lmp",
+                    "units si", "atom_style sphere", "boundary m m m",
+                    "region box block -1e-4 1e-4 -1e-4 1e-4 -1e-4 1e-4 units box", "create_box 1 box",
+                    "create_atoms 1 single -10.29e-6 0 0 units box", "create_atoms 1 single 10.29e-6 0 0 units box",
+                    "create_atoms 1 single 0 6e-5 0 units box",
+                    "set group all diameter ${dpc} density ${rho_lmp}", f"include {INPUTS_DIR}/contact_model.lmp",
+                    "fix nve all nve/sphere", "timestep ${dtC}", "run 0"]:       # overlap 20 nm: in contact
+            L.command(cmd)
+        rpc = float(L.extract_variable("rpc"))
+        E, nu, gamma = (float(L.extract_variable(k)) for k in ("E", "nu", "gamma"))
+        pull_off = LAMMPS_RELEASE_FRACTION * jkr_scales(rpc / 2, effective_modulus(E, nu), gamma)[2]
+        sep = frac * pull_off
+        for cmd in [f"set atom 1 x {-(rpc + sep / 2)}", f"set atom 2 x {rpc + sep / 2}",
+                    "velocity all set 0 0 0 units box",
+                    "compute pairs all property/local patom1 patom2",
+                    "compute pforce all pair/local dist force p4 p8 p9",
+                    f"dump c all local 1 {tmp_path}/contacts.dump c_pairs[1] c_pairs[2] c_pforce[1] c_pforce[2] "
+                    "c_pforce[3] c_pforce[4] c_pforce[5]", "dump_modify c format float %.10g", "run 0"]:
+            L.command(cmd)
+    finally:
+        L.close()
+    (step, cols, rows), = list(clusters.read_local_dump(tmp_path / "contacts.dump"))
+    if bonded:   # listed, at the separation we set, carrying the tensile JKR force
+        assert rows[0, 2] - 2 * rpc == pytest.approx(sep, rel=1e-3) and rows[0, 3] < 0
+    else:        # beyond the pair cutoff LAMMPS lists the pair no more, or with zero force
+        assert len(rows) == 0 or np.all(rows[:, 3:] == 0)
+    assert clusters.n_clusters(clusters.bonds(cols, rows), 3)[0] == (2 if bonded else 3)

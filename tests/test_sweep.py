@@ -40,9 +40,11 @@ def test_resume_redoes_only_missing_or_half_written_runs(tmp_path):
     assert not any(p.name.endswith(".partial") for p in out.iterdir())
     assert all((p / "summary.json").stat().st_mtime == t for p, t in mtimes.items())   # not rerun
     key = lambda r: r["name"]  # noqa: E731
-    strip = lambda rows: [{k: v for k, v in r.items() if k != "run"} for r in sorted(rows, key=key)]  # noqa: E731
+    # the redone runs reproduce every result bit for bit; only their wall time differs
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in ("run", "wall_time_s")}  # noqa: E731
+                          for r in sorted(rows, key=key)]
     assert json.dumps(strip(rows1), sort_keys=True) == json.dumps(strip(rows2), sort_keys=True)  # NaN-safe
-    assert agg1 == agg2
+    assert json.dumps(agg1, sort_keys=True) == json.dumps(agg2, sort_keys=True)
     assert {(a["vim"], a["case"]) for a in agg2} == {(0.1, "neutral"), (0.2, "neutral"), (0.1, "kp1"), (0.2, "kp1")}
 
 
@@ -54,3 +56,22 @@ def test_two_run_sweep_on_a_dask_local_cluster(tmp_path):
     assert sorted(r["rot"] for r in rows) == ["0", "1"]
     assert agg[0]["n_runs"] == 2 and 0.0 <= agg[0]["theta_fr_mean"] <= 1.0
     assert (tmp_path / "sw" / "theta_fr.csv").exists()
+
+
+def test_aggregate_means_stds_and_delta_theta():
+    """Mean and (population) std over parallel runs per (v_im, case), NaN-aware; Eq. 26."""
+    nan = float("nan")
+    rows = [dict(vim="0.2", case="neutral", theta_fr=0.5, f_C_id=nan, f_C_op=nan, dU_over_U0=0.0, df_largest=nan,
+                 n_agg_max=30),
+            dict(vim="0.2", case="neutral", theta_fr=0.7, f_C_id=nan, f_C_op=nan, dU_over_U0=0.0, df_largest=2.5,
+                 n_agg_max=34),
+            dict(vim="0.2", case="kp10", theta_fr=0.2, f_C_id=-0.5, f_C_op=0.1, dU_over_U0=-3.0, df_largest=2.6,
+                 n_agg_max=20),
+            dict(vim="0.2", case="kp10", theta_fr=0.4, f_C_id=-0.3, f_C_op=0.3, dU_over_U0=-5.0, df_largest=2.8,
+                 n_agg_max=22)]
+    agg = {a["case"]: a for a in sweep.aggregate(rows)}
+    assert agg["neutral"]["theta_fr_mean"] == pytest.approx(0.6) and agg["neutral"]["theta_fr_std"] == pytest.approx(0.1)
+    assert agg["neutral"]["df_largest_mean"] == 2.5 and agg["neutral"]["f_C_id_mean"] != agg["neutral"]["f_C_id_mean"]
+    assert agg["kp10"]["delta_theta_fr"] == pytest.approx(0.6 - 0.3)
+    assert agg["kp10"]["dU_over_U0_mean"] == pytest.approx(-4.0) and agg["kp10"]["dU_over_U0_std"] == pytest.approx(1.0)
+    assert agg["kp10"]["f_C_op_mean"] == pytest.approx(0.2)
