@@ -30,6 +30,11 @@ def case_label(summary: dict) -> str:
     return "neutral" if str(v.get("charged", "0")) == "0" else f"kappa_p = {float(v['kappa_p']):g}"
 
 
+def _order(item):
+    case = item[0]
+    return (case != "neutral", float(case.split("=")[1]) if "=" in case else 0.0)
+
+
 def collect(runs) -> dict[str, np.ndarray]:
     """{case: pooled F_n/F_C at the final frames}."""
     out: dict[str, list] = {}
@@ -41,7 +46,7 @@ def collect(runs) -> dict[str, np.ndarray]:
 
 def summarize(pooled: dict[str, np.ndarray]) -> list[dict]:
     rows = []
-    for case, fn in sorted(pooled.items(), key=lambda kv: (kv[0] != "neutral", kv[0])):
+    for case, fn in sorted(pooled.items(), key=_order):
         rows.append(dict(case=case, contacts=int(fn.size), mean=float(fn.mean()), std=float(fn.std()),
                          compressive_fraction=float((fn > 0).mean()),
                          abs_p95=float(np.percentile(np.abs(fn), 95))))
@@ -57,7 +62,7 @@ def plot(pooled: dict[str, np.ndarray], path, bins: int = 40):
     lim = max(np.percentile(np.abs(f), 99.5) for f in pooled.values())
     edges = np.linspace(-lim, lim, bins + 1)
     fig, ax = plt.subplots(figsize=(4.8, 3.6))
-    for case, fn in sorted(pooled.items(), key=lambda kv: (kv[0] != "neutral", kv[0])):
+    for case, fn in sorted(pooled.items(), key=_order):
         h, e = np.histogram(fn, bins=edges, density=True)
         ax.plot(0.5 * (e[1:] + e[:-1]), h, marker=".", label=f"{case} ({fn.size} contacts)")
     ax.axvline(0, color="grey", lw=0.6)

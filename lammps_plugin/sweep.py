@@ -126,6 +126,23 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
     return rows, agg
 
 
+def _label(case: str) -> str:
+    """Legend label in the paper's words: 'Neutral', 'kappa_p = 10' for a case named kp10."""
+    if case == "neutral":
+        return "Neutral"
+    return rf"$\kappa_p$ = {case[2:]}" if case.startswith("kp") and case[2:].replace(".", "").isdigit() else case
+
+
+def _case_order(case: str):
+    """Neutral first, then kp cases by kappa_p, then any other name."""
+    if case == "neutral":
+        return (0, 0.0, case)
+    try:
+        return (1, float(case[2:]), case) if case.startswith("kp") else (2, 0.0, case)
+    except ValueError:
+        return (2, 0.0, case)
+
+
 def _errorbar_plot(agg, cases, key, ylabel, path, std=True, zero=False):
     import matplotlib
 
@@ -136,7 +153,7 @@ def _errorbar_plot(agg, cases, key, ylabel, path, std=True, zero=False):
     for c in cases:
         sel = [a for a in agg if a["case"] == c]
         ax.errorbar([a["vim"] for a in sel], [a[f"{key}_mean"] if f"{key}_mean" in a else a[key] for a in sel],
-                    yerr=[a[f"{key}_std"] for a in sel] if std else None, marker="o", capsize=3, label=c)
+                    yerr=[a[f"{key}_std"] for a in sel] if std else None, marker="o", capsize=3, label=_label(c))
     if zero:
         ax.axhline(0, color="grey", lw=0.8)
     ax.set_xlabel("$v_{im}$ [m/s]")
@@ -156,7 +173,7 @@ def plot(agg: list[dict], out: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     out = Path(out)
-    cases = sorted({a["case"] for a in agg}, key=lambda c: (c != "neutral", c))
+    cases = sorted({a["case"] for a in agg}, key=_case_order)
     charged = [c for c in cases if c != "neutral"]
     paths = [out / n for n in ("fig7a_theta_fr.png", "fig7b_delta_theta_fr.png", "fig11a_f_C.png",
                                "fig11b_delta_U.png")]
@@ -167,8 +184,8 @@ def plot(agg: list[dict], out: Path) -> list[Path]:
     for k, c in enumerate(charged):
         sel = [a for a in agg if a["case"] == c]
         v = [a["vim"] for a in sel]
-        ax.plot(v, [a["f_C_id_mean"] for a in sel], marker="o", ls="-", color=f"C{k}", label=f"{c}: same sign")
-        ax.plot(v, [a["f_C_op_mean"] for a in sel], marker="s", ls="--", color=f"C{k}", label=f"{c}: opposite sign")
+        ax.plot(v, [a["f_C_id_mean"] for a in sel], marker="o", ls="-", color=f"C{k}", label=f"{_label(c)}: same sign")
+        ax.plot(v, [a["f_C_op_mean"] for a in sel], marker="s", ls="--", color=f"C{k}", label=f"{_label(c)}: opposite sign")
     ax.axhline(0, color="grey", lw=0.8)
     ax.set_xlabel("$v_{im}$ [m/s]")
     ax.set_ylabel("$f_{C,id}$, $f_{C,op}$")
@@ -197,7 +214,7 @@ def plot_nagg(out: Path, vim: float, rot: int = 0, charge_seed: int = 1) -> Path
     out = Path(out)
     fig, ax = plt.subplots(figsize=(4.8, 3.5))
     found = False
-    for run in sorted(out.glob("*__*")):
+    for run in sorted(out.glob("*__*"), key=lambda r: (_case_order(r.name.split("__")[0]), r.name)):
         if run.name.endswith(".partial") or not (run / "summary.json").exists():
             continue
         s = json.loads((run / "summary.json").read_text())
@@ -206,7 +223,7 @@ def plot_nagg(out: Path, vim: float, rot: int = 0, charge_seed: int = 1) -> Path
                 (str(v.get("charged", "0")) != "0" and int(float(v.get("charge_seed", 1))) != charge_seed):
             continue
         h = np.array(clusters.run_history(run, s["natoms"]), dtype=float)
-        ax.plot(h[:, 0] * s["dt_s"] * 1e3, h[:, 1], label=run.name.split("__")[0])
+        ax.plot(h[:, 0] * s["dt_s"] * 1e3, h[:, 1], label=_label(run.name.split("__")[0]))
         found = True
     if not found:
         plt.close(fig)
