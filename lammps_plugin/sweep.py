@@ -73,7 +73,7 @@ def aggregate(rows: list[dict]) -> list[dict]:
     population standard deviation over the parallel runs) and DeltaTheta_fr (Eq. 26)
     against the case named 'neutral'."""
     out = []
-    keys = sorted({(_vim(r), r["case"]) for r in rows})
+    keys = sorted({(_vim(r), r["case"]) for r in rows}, key=lambda k: (k[0], _case_order(k[1])))
     neu = {v: np.mean([r["theta_fr"] for r in rows if _vim(r) == v and r["case"] == "neutral"])
            for v, c in keys if c == "neutral"}
     for v, c in keys:
@@ -143,7 +143,7 @@ def _case_order(case: str):
         return (2, 0.0, case)
 
 
-def _errorbar_plot(agg, cases, key, ylabel, path, std=True, zero=False):
+def _errorbar_plot(agg, cases, key, ylabel, path, std=True, zero=False, colors=None):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -153,7 +153,8 @@ def _errorbar_plot(agg, cases, key, ylabel, path, std=True, zero=False):
     for c in cases:
         sel = [a for a in agg if a["case"] == c]
         ax.errorbar([a["vim"] for a in sel], [a[f"{key}_mean"] if f"{key}_mean" in a else a[key] for a in sel],
-                    yerr=[a[f"{key}_std"] for a in sel] if std else None, marker="o", capsize=3, label=_label(c))
+                    yerr=[a[f"{key}_std"] for a in sel] if std else None, marker="o", capsize=3, label=_label(c),
+                    color=(colors or {}).get(c))
     if zero:
         ax.axhline(0, color="grey", lw=0.8)
     ax.set_xlabel("$v_{im}$ [m/s]")
@@ -175,17 +176,19 @@ def plot(agg: list[dict], out: Path) -> list[Path]:
     out = Path(out)
     cases = sorted({a["case"] for a in agg}, key=_case_order)
     charged = [c for c in cases if c != "neutral"]
+    colors = {c: f"C{k}" for k, c in enumerate(cases)}   # one colour per case in every figure
     paths = [out / n for n in ("fig7a_theta_fr.png", "fig7b_delta_theta_fr.png", "fig11a_f_C.png",
                                "fig11b_delta_U.png")]
-    _errorbar_plot(agg, cases, "theta_fr", r"$\Theta_{fr}$", paths[0])
+    _errorbar_plot(agg, cases, "theta_fr", r"$\Theta_{fr}$", paths[0], colors=colors)
     _errorbar_plot(agg, charged, "delta_theta_fr", r"$\Delta\Theta_{fr} = \Theta_{fr,Neu} - \Theta_{fr,Ch}$",
-                   paths[1], std=False, zero=True)
+                   paths[1], std=False, zero=True, colors=colors)
     fig, ax = plt.subplots(figsize=(4.5, 3.5))
-    for k, c in enumerate(charged):
+    for c in charged:
         sel = [a for a in agg if a["case"] == c]
         v = [a["vim"] for a in sel]
-        ax.plot(v, [a["f_C_id_mean"] for a in sel], marker="o", ls="-", color=f"C{k}", label=f"{_label(c)}: same sign")
-        ax.plot(v, [a["f_C_op_mean"] for a in sel], marker="s", ls="--", color=f"C{k}", label=f"{_label(c)}: opposite sign")
+        ax.plot(v, [a["f_C_id_mean"] for a in sel], marker="o", ls="-", color=colors[c], label=f"{_label(c)}: same sign")
+        ax.plot(v, [a["f_C_op_mean"] for a in sel], marker="s", ls="--", color=colors[c],
+                label=f"{_label(c)}: opposite sign")
     ax.axhline(0, color="grey", lw=0.8)
     ax.set_xlabel("$v_{im}$ [m/s]")
     ax.set_ylabel("$f_{C,id}$, $f_{C,op}$")
@@ -194,7 +197,7 @@ def plot(agg: list[dict], out: Path) -> list[Path]:
     fig.savefig(paths[2], dpi=150)
     plt.close(fig)
     _errorbar_plot(agg, charged, "dU_over_U0", r"$\Delta U/(2\pi r_p^3\sigma_0^2/\varepsilon_0)$", paths[3],
-                   zero=True)
+                   zero=True, colors=colors)
     return paths
 
 
