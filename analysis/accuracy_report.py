@@ -309,7 +309,11 @@ def build(out: Path, quick: bool) -> str:
           f"start, {os.getloadavg()[0]:.1f} at the end: compare times within a table, not across machines). Errors: two-sphere cases against the exact multipole "
           "reference, relative to max(|F_exact|, |F_Coulomb|); agglomerate cases against the same BEM at "
           "800 nodes and tol 1e-9 (max and RMS over particles of |ΔF_i|/max|F|).", "",
-          "## Resolution (patches per particle)", "", fmt_table(res_rows, cols),
+          "## Resolution (patches per particle)", "",
+          "There is no separate near-field quadrature knob (radius, order): sphere–sphere interactions are exact "
+          "Galerkin translations of the per-sphere expansions (lammps_plugin/bem/translate.py) whose truncation "
+          "degrees follow from the tolerance, so near-contact accuracy is set by the patches per particle alone.", "",
+          fmt_table(res_rows, cols),
           "![error vs time](pareto_resolution.png)", "",
           "## GMRES tolerance", "", fmt_table(tol_rows, cols),
           "## 50-particle agglomerate: resolution, warm vs cold start", "",
@@ -338,9 +342,10 @@ def build(out: Path, quick: bool) -> str:
           "## BEM update interval and the adaptive rule (error on the dynamics)", "",
           f"Charged impact (κp = 10, seed 1, v_im = 0.25 m/s, impact inside a {int_tmax * 1e6:g} µs window); "
           "error = final positions against updating every step. `adapt EPS` = callback every 20 steps, re-solve "
-          "only once a pair moved by EPS of its surface distance + r_p (lammps_plugin/update_rule.py). This window "
-          "is the stiffest phase (all particles decelerating at the wall); the rule saves most where nothing moves "
-          "relative to anything else (free flight, resting fragments).", "",
+          "only once a pair moved by EPS of its surface distance + r_p, each fragment's rigid rotation removed "
+          "(lammps_plugin/update_rule.py). This window "
+          "is the stiffest phase (all particles decelerating at the wall); the rule saves most where nothing deforms "
+          "(free flight, resting or spinning fragments).", "",
           fmt_table(int_rows, [("rule", "rule"), ("updates", "updates"),
                                ("max Δx / r_p", "max_dx_over_rp"), ("RMS Δx / r_p", "rms_dx_over_rp"),
                                ("wall [s]", "wall_s"), ("wall s per simulated µs", "us_per_sim_us")]),

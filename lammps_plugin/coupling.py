@@ -12,9 +12,10 @@ LAMMPS's global energy (thermo ``f_bem`` and ``pe``); if the deck declares the i
 variables ``bem_iter``, ``bem_res``, ``bem_sec`` they receive the last update's GMRES
 iterations, residual and wall time (thermo ``v_bem_iter`` ...).
 With ``bem_adapt`` = EPS > 0 a callback re-solves only once the particles have moved
-relative to each other by EPS (:mod:`.update_rule`) and otherwise re-applies the
-last forces: nothing is solved in free flight, in a resting agglomerate, or for
-fragments that drift apart slowly.
+relative to each other by EPS (:mod:`.update_rule`, rigid rotation of each fragment
+removed) and otherwise re-applies the last forces, rotated with their fragments:
+nothing is solved in free flight, in a resting agglomerate, while fragments spin, or
+while they drift apart slowly.
 
 Torques are not injected: the free charge of every particle is uniform and the
 particles are isotropic spheres, so the electrostatic free energy is invariant
@@ -167,6 +168,7 @@ class Coupling:
     last_energy: float = 0.0
     last_forces: np.ndarray | None = None
     last_positions: np.ndarray | None = None   # sorted by id, at the last solve [m]
+    last_fragments: np.ndarray | None = None   # fragment labels at the last solve (update_rule)
     n_skipped: int = 0
     report_stats: bool = False
 
@@ -185,10 +187,12 @@ class Coupling:
                     f"step {ntimestep}: patch shells of atoms {ids[order][i]} and {ids[order][j]} intersect "
                     f"(centre distance {d:.6g} m < 2 rp = {2 * self.settings.rp:.6g} m; contact overlap exceeds "
                     f"2 dbl: the double-shell model needs a thicker buffer or a smaller impact velocity)")
-            if self.last_forces is not None and not update_rule.needs_update(
-                    pos, self.last_positions, self._radii, self.settings.rp, self.settings.adapt):
-                out = np.empty_like(self.last_forces)     # nothing moved enough: hold the forces
-                out[order] = self.last_forces
+            held = None if self.last_forces is None else update_rule.held_forces(
+                pos, self.last_positions, self.last_forces, self._radii, self.settings.rp,
+                self.last_fragments, self.settings.adapt)
+            if held is not None:                           # nothing deformed enough: hold the forces
+                out = np.empty_like(held)
+                out[order] = held
                 f[:nlocal] = out
                 self.n_skipped += 1
                 return
@@ -200,6 +204,8 @@ class Coupling:
             f[:nlocal] = out
             self.last_forces = forces
             self.last_positions = pos
+            if self.settings.adapt > 0:
+                self.last_fragments = update_rule.fragments(pos, self._radii, self.settings.rp)
             self.last_energy = energy
             self.lmp.fix_external_set_energy_global(self.fix_id, energy)
             self.n_updates += 1

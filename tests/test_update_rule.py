@@ -6,7 +6,7 @@ import pytest
 
 from lammps_plugin.coupling import EPS0
 from lammps_plugin.runner import INPUTS_DIR, run_deck
-from lammps_plugin.update_rule import needs_update, relative_motion
+from lammps_plugin.update_rule import fragments, held_forces, relative_motion, rigid_rotations
 
 RP = 10e-6
 
@@ -16,33 +16,75 @@ def _cluster(seed=0, n=12):
     return rng.uniform(-4 * RP, 4 * RP, (n, 3)) * 3
 
 
+def _rot(axis, th):
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
+
+
+def _motion(x, x0, labels):
+    R = rigid_rotations(x, x0, labels, int(labels.max()) + 1)
+    return relative_motion(x, x0, np.full(len(x), RP), RP, labels, R), R
+
+
 def test_rigid_translation_is_no_motion():
     x = _cluster()
-    r = np.full(len(x), RP)
-    assert relative_motion(x + np.array([3e-6, -1e-5, 2e-4]), x, r, RP) <= 1e-9
-    assert not needs_update(x + 1e-3, x, r, RP, 1e-3)
+    lab = np.zeros(len(x), np.int64)
+    m, _ = _motion(x + np.array([3e-6, -1e-5, 2e-4]), x, lab)
+    assert m <= 1e-9
+    m, _ = _motion(x + np.array([3e-6, -1e-5, 2e-4]), x, np.arange(len(x)))   # every sphere alone
+    assert m <= 1e-9
 
 
-def test_rigid_rotation_is_motion():
-    """A rotation of the whole set turns the forces with it: the lab-frame forces are stale."""
+def test_rigid_rotation_of_a_fragment_is_no_motion_but_of_separate_spheres_is():
+    """One fragment turned by 0.01 rad: Kabsch recovers the rotation exactly, no deformation.
+    The same spheres as separate fragments: their pair vectors turned, m ~ 0.01."""
     x = _cluster()
-    c, s = math.cos(0.01), math.sin(0.01)
-    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    m = relative_motion(x @ R.T, x, np.full(len(x), RP), RP)
-    # |dr_ij| = 2 sin(th/2) |r_ij,perp| <= th |r_ij|; the measure divides by |r_ij| - rp < |r_ij|
+    R = _rot([1, 2, 3], 0.01)
+    x1 = (x - x.mean(0)) @ R.T + x.mean(0) + 1e-5
+    m, Rfit = _motion(x1, x, np.zeros(len(x), np.int64))
+    assert m <= 1e-9 and np.allclose(Rfit[0], R, atol=1e-12)
+    m, _ = _motion(x1, x, np.arange(len(x)))
     d = np.linalg.norm(x[:, None] - x[None], axis=-1)[np.triu_indices(len(x), 1)]
     assert 0.5 * 0.01 < m <= 0.01 * (d / (d - RP)).max()
 
 
-def test_touching_pair_measures_displacement_in_rp():
-    x0 = np.array([[0.0, 0, 0], [2.06 * RP, 0, 0]])
+def test_touching_pair_measures_deformation_in_rp():
+    x0 = np.array([[0.0, 0, 0], [2.06 * RP, 0, 0], [20 * RP, 0, 0]])
+    lab = fragments(x0, np.full(3, RP), RP)
+    assert lab[0] == lab[1] != lab[2]                 # gap 0.06 rp linked, 18 rp apart not
     x1 = x0.copy()
-    x1[1, 1] += 0.002 * RP
-    m = relative_motion(x1, x0, np.full(2, RP), RP)
-    assert m == pytest.approx(0.002 / 1.06, rel=1e-9)
-    assert needs_update(x1, x0, np.full(2, RP), RP, 1e-3) and not needs_update(x1, x0, np.full(2, RP), RP, 3e-3)
-    assert needs_update(x0, x0, np.full(2, RP), RP, 0.0)       # eps = 0: every callback
-    assert needs_update(x0, None, np.full(2, RP), RP, 1e-2)    # no previous solve
+    x1[1, 0] += 0.002 * RP                            # stretch the touching pair along its axis
+    m, _ = _motion(x1, x0, lab)
+    assert m == pytest.approx(0.002 / 1.06, rel=1e-6)
+    F = np.ones((3, 3))
+    assert held_forces(x1, x0, F, np.full(3, RP), RP, lab, 1e-3) is None
+    np.testing.assert_allclose(held_forces(x1, x0, F, np.full(3, RP), RP, lab, 3e-3), F, atol=1e-12)
+    assert held_forces(x0, x0, F, np.full(3, RP), RP, lab, 0.0) is None      # eps = 0: every callback
+    assert held_forces(x0, None, F, np.full(3, RP), RP, lab, 1e-2) is None   # no previous solve
+
+
+def test_held_forces_of_a_turned_agglomerate_equal_a_new_solve():
+    """50 charged spheres (kappa_p = 10) turned rigidly by 0.05 rad: the rule re-solves nothing
+    and the held forces, rotated with the fragment, equal a fresh BEM solve on the turned
+    positions to the solver tolerance (the solve is rotation covariant)."""
+    from lammps_plugin import bem
+    from lammps_plugin.agglomerate import read_data
+    from lammps_plugin.charges import exponential_surface_charges, net_charges
+
+    x = read_data(INPUTS_DIR / "agglomerates" / "agglomerate_seed1.data").positions
+    q = net_charges(exponential_surface_charges(50, 5e-6, 1), RP)
+    radii = np.full(50, RP)
+    f0 = bem.solve(x, radii, q, 10.0, n_patches=200, tol=1e-8).forces
+    R = _rot([0.3, -1, 0.5], 0.05)
+    x1 = (x - x.mean(0)) @ R.T + x.mean(0) + 3e-6
+    lab = fragments(x, radii, RP)
+    assert lab.max() == 0                              # the agglomerate is one fragment
+    held = held_forces(x1, x, f0, radii, RP, lab, 1e-3)
+    assert held is not None
+    f1 = bem.solve(x1, radii, q, 10.0, n_patches=200, tol=1e-8).forces
+    assert np.abs(held - f1).max() <= 1e-6 * np.abs(f1).max()
+    assert np.abs(f0 - f1).max() > 1e-2 * np.abs(f1).max()    # holding them unrotated would be wrong
 
 
 def test_adaptive_rule_keeps_coulomb_energy_balance_with_few_solves(tmp_path):
