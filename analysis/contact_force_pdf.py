@@ -15,7 +15,6 @@ of contacts, mean and standard deviation of F_n/F_C, the compressive fraction an
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 
@@ -86,10 +85,9 @@ def main(argv=None):
         print(f"{r['case']:>14} {r['contacts']:8d} {r['mean']:11.3e} {r['std']:9.2e} {r['compressive_fraction']:11.2f} "
               f"{r['abs_p95']:11.2e}")
     if a.csv:
-        with open(a.csv, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+        from lammps_plugin.sweep import write_csv
+
+        write_csv(a.csv, rows)
     if a.plot:
         plot(pooled, a.plot)
     return 0

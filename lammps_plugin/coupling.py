@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import cached_property
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -224,8 +225,9 @@ class Coupling:
         finally:
             self.bem_time_s += time.perf_counter() - t0
 
-    @property
+    @cached_property
     def _radii(self) -> np.ndarray:
+        """Patch radii by id order [m] (built once: the callback runs every few steps)."""
         return np.full(len(self.ids), self.settings.rp)
 
     def compute(self, pos: np.ndarray):

@@ -89,7 +89,8 @@ def aggregate(rows: list[dict]) -> list[dict]:
     return out
 
 
-def _write_csv(path: Path, rows: list[dict]):
+def write_csv(path, rows: list[dict]):
+    """Rows (dicts) to CSV, columns = union of keys in first-seen order (also used by analysis/)."""
     with open(path, "w", newline="") as fh:
         fields = list(dict.fromkeys(k for r in rows for k in r))
         w = csv.DictWriter(fh, fieldnames=fields)
@@ -121,8 +122,8 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
             rows = list(tqdm(ex.map(run_one, [deck] * len(jobs), [str(out)] * len(jobs), jobs),
                              total=len(jobs), desc="runs", disable=not progress))
     agg = aggregate(rows)
-    _write_csv(out / "results.csv", rows)
-    _write_csv(out / "theta_fr.csv", agg)
+    write_csv(out / "results.csv", rows)
+    write_csv(out / "theta_fr.csv", agg)
     return rows, agg
 
 
