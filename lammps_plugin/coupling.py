@@ -9,13 +9,14 @@ Every N steps the callback solves the electrostatics on the current positions;
 LAMMPS adds the returned forces on every step until the next update (Napply = 1),
 as the paper holds them for dt_E.  The interaction energy U_inter (Eq. D3) goes to
 LAMMPS's global energy (thermo ``f_bem`` and ``pe``); if the deck declares the internal
-variables ``bem_iter``, ``bem_res``, ``bem_sec`` they receive the last update's GMRES
-iterations, residual and wall time (thermo ``v_bem_iter`` ...).
+variables ``bem_iter``, ``bem_res``, ``bem_sec`` they receive the last BEM solve's GMRES
+iterations, residual and wall time (thermo ``v_bem_iter`` ...; they stay 0 in Coulomb mode).
 With ``bem_adapt`` = EPS > 0 a callback re-solves only once the particles have moved
 relative to each other by EPS (:mod:`.update_rule`, rigid rotation of each fragment
 removed) and otherwise re-applies the last forces, rotated with their fragments:
 nothing is solved in free flight, in a resting agglomerate, while fragments spin, or
-while they drift apart slowly.
+while they drift apart slowly; a re-solve starts GMRES from the last solution turned
+with each fragment (:meth:`lammps_plugin.bem.Solver.rotate_warm_start`).
 
 Torques are not injected: the free charge of every particle is uniform and the
 particles are isotropic spheres, so the electrostatic free energy is invariant
@@ -88,6 +89,34 @@ def coulomb_forces(x, q, kappa_0):
         f[i, 2] = fz
         e[i] = 0.5 * ei
     return f, e.sum()
+
+
+@njit(cache=True)
+def sorted_positions(x, tag, order, ids, pos):
+    """pos[k] = x[order[k]] (positions by atom id) and the closest pair (i, j, distance) [m].
+
+    Returns i = -2 if tag[order[k]] != ids[k] for some k (LAMMPS reordered its atoms:
+    the caller rebuilds ``order``)."""
+    n = ids.shape[0]
+    for k in range(n):
+        o = order[k]
+        if tag[o] != ids[k]:
+            return -2, -2, 0.0
+        pos[k, 0] = x[o, 0]
+        pos[k, 1] = x[o, 1]
+        pos[k, 2] = x[o, 2]
+    if n < 2:
+        return -1, -1, np.inf
+    return closest_pair(pos)
+
+
+@njit(cache=True)
+def scatter_rows(src, order, dst):
+    """dst[order[k]] = src[k] (forces by id back into LAMMPS's local order)."""
+    for k in range(src.shape[0]):
+        o = order[k]
+        for a in range(3):
+            dst[o, a] = src[k, a]
 
 
 @njit(cache=True)
@@ -170,50 +199,63 @@ class Coupling:
     last_forces: np.ndarray | None = None
     last_positions: np.ndarray | None = None   # sorted by id, at the last solve [m]
     last_fragments: np.ndarray | None = None   # fragment labels at the last solve (update_rule)
+    _rotations: np.ndarray | None = None       # their best-fit rotations at the last check
     n_skipped: int = 0
     report_stats: bool = False
 
     def __call__(self, caller, ntimestep, nlocal, tag, x, f):
+        # Runs every bem_every steps (1.7 M times in a full impact): one numba call gathers
+        # the positions by id and finds the closest pair, one holds or writes the forces.
         if self.error is not None:
             f[:] = 0.0
             return
         t0 = time.perf_counter()
         try:
-            ids = np.asarray(tag[:nlocal], dtype=np.int64)
-            order = np.argsort(ids)
-            pos = np.ascontiguousarray(np.asarray(x[:nlocal], dtype=float)[order])
-            i, j, d = closest_pair(pos) if nlocal > 1 else (-1, -1, np.inf)
+            if nlocal != len(self.ids):
+                raise RuntimeError(f"step {ntimestep}: {nlocal} local atoms, {len(self.ids)} attached "
+                                   "(atoms lost, or LAMMPS on several ranks)")
+            pos = self._pos
+            i, j, d = sorted_positions(x, tag, self._order, self.ids, pos)
+            if i == -2:                                    # LAMMPS reordered its atoms
+                self._order = np.ascontiguousarray(np.argsort(np.asarray(tag[:nlocal])), dtype=np.int64)
+                i, j, d = sorted_positions(x, tag, self._order, self.ids, pos)
+                if i == -2:
+                    raise RuntimeError(f"step {ntimestep}: the local atoms are not the attached ones "
+                                       "(the BEM coupling needs every atom on one rank)")
+            order = self._order
             if d < 2.0 * self.settings.rp:
                 raise PatchIntersectionError(
-                    f"step {ntimestep}: patch shells of atoms {ids[order][i]} and {ids[order][j]} intersect "
+                    f"step {ntimestep}: patch shells of atoms {self.ids[i]} and {self.ids[j]} intersect "
                     f"(centre distance {d:.6g} m < 2 rp = {2 * self.settings.rp:.6g} m; contact overlap exceeds "
                     f"2 dbl: the double-shell model needs a thicker buffer or a smaller impact velocity)")
-            held = None if self.last_forces is None else update_rule.held_forces(
-                pos, self.last_positions, self.last_forces, self._radii, self.settings.rp,
-                self.last_fragments, self.settings.adapt)
-            if held is not None:                           # nothing deformed enough: hold the forces
-                out = np.empty_like(held)
-                out[order] = held
-                f[:nlocal] = out
-                self.n_skipped += 1
-                return
+            adapt = self.settings.adapt
+            if adapt > 0.0 and self.last_forces is not None and nlocal > 1:
+                m = update_rule.hold(pos, self.last_positions, self.last_forces, self._radii,
+                                     self.settings.rp, self.last_fragments, self._rotations, adapt, order, f)
+                if m < adapt:                              # nothing deformed enough: forces held
+                    self.n_skipped += 1
+                    return
+                if self.solver is not None:               # start GMRES from the turned solution
+                    self.solver.rotate_warm_start(self._rotations[self.last_fragments])
             forces, energy = self.compute(pos)
-            if not np.all(np.isfinite(forces)) or not math.isfinite(energy):
+            if not math.isfinite(energy) or not np.all(np.isfinite(forces)):
                 raise FloatingPointError(f"step {ntimestep}: non-finite electrostatic forces")
-            out = np.empty_like(forces)
-            out[order] = forces
-            f[:nlocal] = out
-            self.last_forces = forces
-            self.last_positions = pos
-            if self.settings.adapt > 0:
-                self.last_fragments = update_rule.fragments(pos, self._radii, self.settings.rp)
+            scatter_rows(forces, order, f)
             self.last_energy = energy
-            self.lmp.fix_external_set_energy_global(self.fix_id, energy)
+            # the C library call (the fix id was checked at attach): the Python wrapper's
+            # argument checks cost more than the Coulomb forces themselves
+            self.lmp.lib.lammps_fix_external_set_energy_global(self.lmp.lmp, self._fix_id_c, energy)
             self.n_updates += 1
-            # per-update stats for thermo, as internal variables the deck declares
-            if self.report_stats:
-                self.lmp.set_internal_variable("bem_iter", float(self.iterations[-1] if self.iterations else 0))
-                self.lmp.set_internal_variable("bem_res", float(self.residuals[-1] if self.residuals else 0.0))
+            if adapt > 0.0:
+                self.last_forces = forces
+                self.last_positions = pos.copy()
+                self.last_fragments = update_rule.fragments(pos, self._radii, self.settings.rp)
+                self._rotations = update_rule.identity_rotations(int(self.last_fragments.max()) + 1)
+            # per-update stats for thermo, as internal variables the deck declares (BEM solves
+            # only: a Coulomb update has no GMRES and takes microseconds)
+            if self.report_stats and self.mode == "bem":
+                self.lmp.set_internal_variable("bem_iter", float(self.iterations[-1]))
+                self.lmp.set_internal_variable("bem_res", float(self.residuals[-1]))
                 self.lmp.set_internal_variable("bem_sec", time.perf_counter() - t0)
         except Exception as exc:  # ctypes would swallow it: record, halt LAMMPS, re-raise later
             self.error = exc
@@ -224,6 +266,20 @@ class Coupling:
                 pass
         finally:
             self.bem_time_s += time.perf_counter() - t0
+
+    @cached_property
+    def _pos(self) -> np.ndarray:
+        """Positions by id order [m], refilled in place by every callback."""
+        return np.empty((len(self.ids), 3))
+
+    @cached_property
+    def _order(self) -> np.ndarray:
+        """Local index of each atom in id order (LAMMPS keeps it: decks switch sorting off)."""
+        return np.arange(len(self.ids), dtype=np.int64)
+
+    @cached_property
+    def _fix_id_c(self) -> bytes:
+        return self.fix_id.encode()
 
     @cached_property
     def _radii(self) -> np.ndarray:

@@ -23,6 +23,8 @@ motion between fragments always count.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -48,8 +50,21 @@ def fragments(pos: np.ndarray, radii: np.ndarray, rp: float, link_gap: float = L
 
 
 @njit(cache=True)
-def rigid_rotations(pos, pos_last, labels, ncomp):
-    """(ncomp, 3, 3) best-fit proper rotations R_c with x - m_c ~ R_c (x_last - m_c,last)."""
+def fit_rotations(pos, pos_last, labels, R):
+    """Best-fit proper rotations R_c, written into R (ncomp, 3, 3).
+
+    R_c maximises sum_i (x_i - m_c) . R_c (x_i,last - m_c,last) (the Kabsch problem), found
+    as the rotation part of A_c = sum_i (x_i - m_c)(x_i,last - m_c,last)^T by the iteration
+    of Mueller, Bender, Chentanez & Macklin (MIG 2016), R <- Rot(w) R from R = 1, with
+    Newton's step (tr M - sym M) w = g, g = sum_k R e_k x A e_k, M = A R^T, where that
+    matrix is positive definite (else Mueller's w = g / |tr M|), until |w| < 1e-10 rad; an
+    SVD only if the iteration ends elsewhere than at a maximum.  No LAPACK call per
+    fragment in the normal case.  For collinear points (a dimer, a straight chain) the
+    spin about their axis is not determined by the positions: starting from the identity
+    (not from the previous callback's R, whose composition along a tumbling path would
+    accumulate an arbitrary spin) and with a regularised Newton matrix, R is the smallest
+    rotation that turns the axis.  R of a single sphere (A = 0) is the identity."""
+    ncomp = R.shape[0]
     cnt = np.zeros(ncomp)
     m0 = np.zeros((ncomp, 3))
     m1 = np.zeros((ncomp, 3))
@@ -63,26 +78,115 @@ def rigid_rotations(pos, pos_last, labels, ncomp):
         for k in range(3):
             m0[c, k] /= max(cnt[c], 1.0)
             m1[c, k] /= max(cnt[c], 1.0)
-    H = np.zeros((ncomp, 3, 3))
+    A = np.zeros((ncomp, 3, 3))
+    s2 = np.zeros(ncomp)
     for i in range(pos.shape[0]):
         c = labels[i]
         for a in range(3):
+            s2[c] += (pos_last[i, a] - m0[c, a]) ** 2
             for b in range(3):
-                H[c, a, b] += (pos_last[i, a] - m0[c, a]) * (pos[i, b] - m1[c, b])
-    R = np.zeros((ncomp, 3, 3))
+                A[c, a, b] += (pos[i, a] - m1[c, a]) * (pos_last[i, b] - m0[c, b])
     for c in range(ncomp):
-        if cnt[c] < 2.0:
-            for k in range(3):
-                R[c, k, k] = 1.0
+        for a in range(3):
+            for b in range(3):
+                R[c, a, b] = 1.0 if a == b else 0.0
+        if cnt[c] < 2.0 or s2[c] <= 0.0:
             continue
-        U, S, Vt = np.linalg.svd(np.ascontiguousarray(H[c]))
-        V = Vt.T
-        Rc = V @ U.T
-        if np.linalg.det(Rc) < 0.0:          # reflection: flip the least significant axis
+        converged = False
+        for it in range(60):
+            w0 = w1 = w2 = 0.0
+            dot = 0.0
             for k in range(3):
-                V[k, 2] = -V[k, 2]
+                r0, r1, r2 = R[c, 0, k], R[c, 1, k], R[c, 2, k]
+                a0, a1, a2 = A[c, 0, k] / s2[c], A[c, 1, k] / s2[c], A[c, 2, k] / s2[c]
+                w0 += r1 * a2 - r2 * a1
+                w1 += r2 * a0 - r0 * a2
+                w2 += r0 * a1 - r1 * a0
+                dot += r0 * a0 + r1 * a1 + r2 * a2
+            # Newton step: solve (tr M - sym M) w = g with M = A R^T (the Hessian of
+            # tr(R^T A) over rotations); where that matrix is not positive definite (far
+            # from the optimum) take Mueller's step w = g / |tr M| instead
+            h00 = h11 = h22 = h01 = h02 = h12 = 0.0
+            for k in range(3):
+                a0, a1, a2 = A[c, 0, k] / s2[c], A[c, 1, k] / s2[c], A[c, 2, k] / s2[c]
+                r0, r1, r2 = R[c, 0, k], R[c, 1, k], R[c, 2, k]
+                h00 += a0 * r0
+                h11 += a1 * r1
+                h22 += a2 * r2
+                h01 += 0.5 * (a0 * r1 + a1 * r0)
+                h02 += 0.5 * (a0 * r2 + a2 * r0)
+                h12 += 0.5 * (a1 * r2 + a2 * r1)
+            tr = h00 + h11 + h22
+            # collinear points (a dimer) leave the spin about their axis undetermined: the
+            # regularisation keeps the step there at round-off / 1e-6 (no spurious spin)
+            reg = 1e-6 * abs(tr) + 1e-300
+            b00, b11, b22 = tr - h00 + reg, tr - h11 + reg, tr - h22 + reg
+            b01, b02, b12 = -h01, -h02, -h12
+            d1 = b00
+            d2 = b00 * b11 - b01 * b01
+            det = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
+                   + b02 * (b01 * b12 - b11 * b02))
+            newton = d1 > 0.0 and d2 > 0.0 and det > 0.0
+            if newton:
+                i00 = (b11 * b22 - b12 * b12) / det
+                i01 = (b02 * b12 - b01 * b22) / det
+                i02 = (b01 * b12 - b02 * b11) / det
+                i11 = (b00 * b22 - b02 * b02) / det
+                i12 = (b01 * b02 - b00 * b12) / det
+                i22 = (b00 * b11 - b01 * b01) / det
+                w0, w1, w2 = (i00 * w0 + i01 * w1 + i02 * w2, i01 * w0 + i11 * w1 + i12 * w2,
+                              i02 * w0 + i12 * w1 + i22 * w2)
+            else:
+                f = 1.0 / (abs(dot) + 1e-9)
+                w0 *= f
+                w1 *= f
+                w2 *= f
+            th = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+            if th < 1e-10:
+                converged = newton               # a maximum, not a saddle
+                break
+            if th > 1.0:                         # trust region: at most 1 rad per step
+                w0, w1, w2, th = w0 / th, w1 / th, w2 / th, 1.0
+            u0, u1, u2 = w0 / th, w1 / th, w2 / th
+            cs, sn = math.cos(th), math.sin(th)
+            t = 1.0 - cs
+            Q = np.empty((3, 3))           # Rodrigues: rotation by th about u
+            Q[0, 0] = cs + t * u0 * u0
+            Q[0, 1] = t * u0 * u1 - sn * u2
+            Q[0, 2] = t * u0 * u2 + sn * u1
+            Q[1, 0] = t * u1 * u0 + sn * u2
+            Q[1, 1] = cs + t * u1 * u1
+            Q[1, 2] = t * u1 * u2 - sn * u0
+            Q[2, 0] = t * u2 * u0 - sn * u1
+            Q[2, 1] = t * u2 * u1 + sn * u0
+            Q[2, 2] = cs + t * u2 * u2
+            R[c] = Q @ R[c]
+        if not converged:                        # rare (a start near a saddle): Kabsch by SVD
+            U, S, Vt = np.linalg.svd(np.ascontiguousarray(A[c].T))
+            V = Vt.T
             Rc = V @ U.T
-        R[c] = Rc
+            if np.linalg.det(Rc) < 0.0:
+                for k in range(3):
+                    V[k, 2] = -V[k, 2]
+                Rc = V @ U.T
+            R[c] = Rc
+        # re-orthonormalise (Gram-Schmidt on the columns): round-off accumulates over callbacks
+        for k in range(3):
+            for kk in range(k):
+                d = R[c, 0, k] * R[c, 0, kk] + R[c, 1, k] * R[c, 1, kk] + R[c, 2, k] * R[c, 2, kk]
+                for a in range(3):
+                    R[c, a, k] -= d * R[c, a, kk]
+            nrm = math.sqrt(R[c, 0, k] ** 2 + R[c, 1, k] ** 2 + R[c, 2, k] ** 2)
+            for a in range(3):
+                R[c, a, k] /= nrm
+
+
+def rigid_rotations(pos, pos_last, labels, ncomp):
+    """(ncomp, 3, 3) best-fit proper rotations R_c with x - m_c ~ R_c (x_last - m_c,last)
+    (:func:`fit_rotations`)."""
+    R = np.empty((ncomp, 3, 3))
+    fit_rotations(np.ascontiguousarray(pos, float), np.ascontiguousarray(pos_last, float),
+                  np.ascontiguousarray(labels, np.int64), R)
     return R
 
 
@@ -115,14 +219,38 @@ def relative_motion(pos, pos_last, radii, rp, labels, R):
     return worst
 
 
+@njit(cache=True)
+def hold(pos, pos_last, forces_last, radii, rp, labels, R, eps, order, f_out):
+    """One callback of the rule: fit the fragments' rotations into R (ncomp, 3, 3), measure m, and if m < eps write the held forces R_c(i) F_i^last [N] into
+    f_out[order[i]] (LAMMPS's atom order).  Returns m."""
+    fit_rotations(pos, pos_last, labels, R)
+    m = relative_motion(pos, pos_last, radii, rp, labels, R)
+    if m < eps:
+        for i in range(pos.shape[0]):
+            c = labels[i]
+            o = order[i]
+            for a in range(3):
+                f_out[o, a] = (R[c, a, 0] * forces_last[i, 0] + R[c, a, 1] * forces_last[i, 1]
+                               + R[c, a, 2] * forces_last[i, 2])
+    return m
+
+
+def identity_rotations(ncomp: int) -> np.ndarray:
+    """(ncomp, 3, 3) identities (the fragments' rotations right after a solve)."""
+    R = np.zeros((ncomp, 3, 3))
+    R[:, 0, 0] = R[:, 1, 1] = R[:, 2, 2] = 1.0
+    return R
+
+
 def held_forces(pos, pos_last, forces_last, radii, rp, labels, eps):
     """The last forces rotated with their fragments, or None when the BEM must be re-solved.
 
     Always None for eps <= 0, no previous solve, or fewer than two spheres."""
     if eps <= 0.0 or pos_last is None or len(pos) < 2:
         return None
-    ncomp = int(labels.max()) + 1
-    R = rigid_rotations(pos, pos_last, labels, ncomp)
-    if relative_motion(pos, pos_last, radii, rp, labels, R) >= eps:
-        return None
-    return np.einsum("nab,nb->na", R[labels], forces_last)
+    out = np.empty((len(pos), 3))
+    m = hold(np.ascontiguousarray(pos, float), np.ascontiguousarray(pos_last, float),
+             np.ascontiguousarray(forces_last, float), np.ascontiguousarray(radii, float), float(rp),
+             np.ascontiguousarray(labels, np.int64), identity_rotations(int(labels.max()) + 1), float(eps),
+             np.arange(len(pos)), out)
+    return out if m < eps else None

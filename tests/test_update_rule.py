@@ -113,3 +113,38 @@ def test_bem_adapt_range_is_checked(tmp_path):
 
     with pytest.raises(DeckError, match=r"bem_adapt: value .* allowed: in \[0, 0.1\]"):
         run_deck(INPUTS_DIR / "impact.lmp", {"charged": 1, "bem_adapt": 0.5}, tmp_path, progress=False)
+
+
+def test_rotation_fit_is_kabsch_and_a_dimer_never_spins():
+    """fit_rotations (Newton/Mueller iteration) equals the SVD Kabsch solution on random
+    clouds.  A dimer tumbling about an axis off its perpendicular (3,000 callbacks, 1e-3 rad
+    each): its positions cannot show the spin about its own axis, and R stays the smallest
+    rotation that turns the axis (to 1e-5, the spin the 1e-12 m noise can carry) -- a fit warm-started from the previous
+    callback's R drifted by ~1 (random spins) along such a path and rotated the held forces."""
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        n = int(rng.integers(3, 15))
+        x0 = rng.standard_normal((n, 3))
+        x = x0 @ _rot(rng.standard_normal(3), rng.uniform(0, 3.1)).T + 0.05 * rng.standard_normal((n, 3))
+        a, b = x0 - x0.mean(0), x - x.mean(0)
+        U, _, Vt = np.linalg.svd(a.T @ b)
+        V = Vt.T
+        if np.linalg.det(V @ U.T) < 0:
+            V[:, 2] *= -1
+        Rk = V @ U.T
+        assert np.abs(rigid_rotations(x, x0, np.zeros(n, np.int64), 1)[0] - Rk).max() <= 1e-9
+    x0 = np.array([[0.0, 0, 0], [2.06 * RP, 0, 0], [30 * RP, 0, 0]]) + np.array([1.2e-4, -5.6e-5, 3.3e-5])
+    lab = np.array([0, 0, 1])
+    R = rigid_rotations(x0, x0, lab, 2)
+    worst = 0.0
+    for k in range(1, 3001):
+        x = x0.copy()
+        m = x0[:2].mean(0)
+        x[:2] = (x0[:2] - m) @ _rot([0.2, 1.0, 0.3], 1e-3 * k).T + m + 1e-7 * k
+        R = rigid_rotations(x + 1e-12 * rng.standard_normal(x.shape), x0, lab, 2)
+        u0 = (x0[1] - x0[0]) / np.linalg.norm(x0[1] - x0[0])
+        u = (x[1] - x[0]) / np.linalg.norm(x[1] - x[0])
+        v = np.cross(u0, u)
+        K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+        worst = max(worst, np.abs(R[0] - (np.eye(3) + K + K @ K / (1 + u0 @ u))).max())
+    assert worst <= 1e-5 and np.abs(R[1] - np.eye(3)).max() == 0.0
