@@ -158,3 +158,58 @@ def test_dielectric_torque_vanishes_two_spheres_off_axis():
     F = np.linalg.norm(r.forces, axis=1).max()
     assert np.abs(r.torques).max() <= 1e-9 * F * RP
     assert np.isfinite(EPS0)
+
+
+def _turn(axis, th):
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
+
+
+def test_rotated_coefficients_are_the_turned_density():
+    """rotate_coefficients: out_i(u) = C_i(R_i^T u) at the grid nodes, to round-off, for
+    random rotations and the Euler-degenerate ones (identity, about z, by pi about x/z)."""
+    from lammps_plugin.bem.mesh import sphere_grid
+
+    rng = np.random.default_rng(11)
+    Rs = [_turn(rng.standard_normal(3), rng.uniform(0, np.pi)) for _ in range(4)]
+    Rs += [np.eye(3), _turn([0, 0, 1], 0.3), _turn([0, 0, 1], np.pi), _turn([1, 0, 0], np.pi)]
+    Rs = np.array(Rs)
+    C = rng.standard_normal((len(Rs), (L + 1) ** 2))
+    out = np.empty_like(C)
+    Jp, Jc, Jv, Tp, Tc, Tv, _ = translate.sparse_tables(L)
+    translate.rotate_coefficients(C, Rs, L, Jp, Jc, Jv, Tp, Tc, Tv, out)
+    g = sphere_grid(L)
+    for i, R in enumerate(Rs):
+        u = g.nodes @ R                                   # rows R^T u
+        th, ph = np.arccos(np.clip(u[:, 2], -1, 1)), np.arctan2(u[:, 1], u[:, 0])
+        assert np.abs(g.Y @ out[i] - real_sph_harm(L, th, ph) @ C[i]).max() <= 1e-12 * np.abs(C[i]).sum()
+
+
+def test_turned_warm_start_saves_iterations():
+    """50 charged spheres turned rigidly by 0.2 rad (plus a 1e-3 r_p jitter): the lab-frame
+    warm start is off by ~ l * 0.2 per degree and needs more iterations than the solution
+    turned with the spheres, which needs about as few as an unturned jitter (measured
+    8 vs 4 vs 4); both reach the same forces."""
+    from lammps_plugin.agglomerate import read_data
+    from lammps_plugin.charges import exponential_surface_charges, net_charges
+    from lammps_plugin.runner import INPUTS_DIR
+
+    x = read_data(INPUTS_DIR / "agglomerates" / "agglomerate_seed1.data").positions
+    q = net_charges(exponential_surface_charges(50, 5e-6, 1), RP)
+    jitter = 1e-3 * RP * np.random.default_rng(0).standard_normal(x.shape)
+    its = {}
+    forces = {}
+    for th, mode in ((0.0, "lab"), (0.2, "lab"), (0.2, "turned")):
+        R = _turn([0.3, -1, 0.5], th)
+        x1 = (x - x.mean(0)) @ R.T + x.mean(0) + jitter
+        S = Solver([RP] * 50, q, 10.0)
+        S.solve(x)
+        if mode == "turned":
+            S.rotate_warm_start(np.repeat(R[None], 50, axis=0))
+        r = S.solve(x1)
+        its[th, mode], forces[th, mode] = r.iterations, r.forces
+    assert its[0.2, "turned"] <= its[0.0, "lab"] + 1
+    assert its[0.2, "turned"] <= its[0.2, "lab"] - 2
+    Fm = np.abs(forces[0.2, "lab"]).max()
+    assert np.abs(forces[0.2, "turned"] - forces[0.2, "lab"]).max() <= 1e-3 * Fm

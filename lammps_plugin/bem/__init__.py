@@ -18,12 +18,14 @@ and exact exterior multipole evaluation between spheres (no near-singular
 quadrature).  Eq. (10) is solved by GMRES, left-preconditioned by the self-operator.
 Default far field ('multipole'): rotation-based O(p^3) multipole-to-local
 translation per sphere pair (translate.py; exact Galerkin projection of the
-truncated series), one numba pair kernel per operator application; the same
+truncated series), one numba pair kernel per operator application (from 200
+spheres on, far spheres through octree cell multipoles, spheretree.py); the same
 local expansions (degree L+1) give the true residual, the forces and torques
 (coefficient space, exact) and the energy; inexact-Krylov GMRES (matvec
 truncation relaxed to 0.1 tol / residual of the warm start).  'sampled' keeps the
 previous discrete-M2L path for comparison.
-Modules: mesh (grid, Y_lm), translate (rotation M2L), kernels (numba sums, multipoles, discrete M2L),
+Modules: mesh (grid, Y_lm), translate (rotation M2L, coefficient rotation), spheretree (cell
+multipoles over an octree of spheres), kernels (numba sums, multipoles, discrete M2L),
 treecode (Barnes-Hut, Cartesian Taylor multipoles), operator (matvec), gmres,
 solver (API), forces (Eq. 11), energy (Eq. D1/D3), reference (exact multipole
 re-expansion solver, independent author), testing (agglomerate generator).

@@ -21,7 +21,8 @@ is split into the sphere's own field and the field of all other spheres:
   for -- Eq. (12) (net charge q_i / kappa_0, i.e. q_i for kappa_0 = 1) holds to
   round-off for any kappa_p.
 * Other spheres, default path (``Solver(far_field='multipole')``): rotation-based
-  exact M2L per pair, see :mod:`.translate` (this module's InteractionField is then
+  exact M2L per pair, see :mod:`.translate`, far spheres grouped into octree cells
+  from 200 spheres on (:mod:`.spheretree`; this module's InteractionField is then
   unused).  The previous default, kept as ``far_field='sampled'``, is the
   ``method='multipole'`` path below.
 * Other spheres (``InteractionField(method='multipole')``): sphere j's density of degree L

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import translate
+from . import spheretree, translate
 from .gmres import gmres
 from .mesh import degree_from_n_patches, sphere_grid
 from .operator import EPS0, InteractionField, rnear_factor
@@ -39,6 +39,9 @@ class BEMResolutionWarning(RuntimeWarning):
 #: force error ~ A exp(-RESOLUTION_B L sqrt(gap/r)), A <= 2; warn where it may exceed 1 %
 RESOLUTION_B = 1.9
 RESOLUTION_LIMIT = 2.79  # L sqrt(gap/r) below which the estimate exceeds 1e-2
+
+#: smallest N for which the far field goes through the octree of spheretree.py
+TREE_MIN_N = 200
 
 
 def resolution_gap(L: int) -> float:
@@ -180,7 +183,10 @@ class Solver:
     lab frame, so they stay valid as spheres move and rotate).
 
     ``parallel``: numba-parallel pair kernels (default: only for N > 100, where the
-    work per call dwarfs the parallel start-up).
+    work per call dwarfs the parallel start-up).  From ``tree_min`` (= ``TREE_MIN_N``,
+    200) spheres on, far spheres enter through the cell multipoles of an octree
+    (:mod:`.spheretree`, same truncation tolerance).  :meth:`rotate_warm_start` turns the
+    stored solution with the spheres (the coupling does it for fragments that spun).
 
     ``far_field`` (how the field of the other spheres is evaluated): 'multipole'
     (default: rotation-based exact M2L of :mod:`.translate`, one pair kernel for the
@@ -216,11 +222,30 @@ class Solver:
         self.rnear = rnear_factor(self.L, self.tol)
         self._x = None  # warm start (N, ncoef-1)
         self._warned_resolution = False
-        self._last_it = 0  # iterations of the previous solve (picks the first evaluation)
         self.N = N
         # numba-parallel pair kernels only when the work per call (~N^2 pairs) dwarfs the
         # start-up of the parallel region (several ms when the other cores are busy)
         self._parallel = (N * (N - 1) >= 10000) if parallel is None else bool(parallel)
+        # far spheres through cell multipoles (spheretree.py) from this many spheres on:
+        # at N = 1000 that is 1.4x faster per evaluation, at N = 50 there is nothing to group
+        self.tree_min = TREE_MIN_N
+
+    def rotate_warm_start(self, rotations) -> None:
+        """Turn the stored solution (the next solve's initial guess) with the spheres:
+        sphere i's density becomes sigma_i(R_i^T u) (rotations (N, 3, 3), proper).  A
+        fragment that spun since the last solve then starts GMRES from its own turned
+        solution instead of the lab-frame one, which is off by ~ l * angle per degree l."""
+        if self._x is None:
+            return
+        R = np.ascontiguousarray(rotations, float)
+        if R.shape != (self.N, 3, 3):
+            raise ValueError(f"rotations must have shape ({self.N}, 3, 3), got {R.shape}")
+        C = np.zeros((self.N, self.grid.ncoef))
+        C[:, 1:] = np.asarray(self._x, float).reshape(self.N, -1)
+        out = np.empty_like(C)
+        Jp, Jc, Jv, Tp, Tc, Tv, _ = translate.sparse_tables(self.L)
+        translate.rotate_coefficients(C, R, self.L, Jp, Jc, Jv, Tp, Tc, Tv, out)
+        self._x = out[:, 1:]
 
     # -- helpers --------------------------------------------------------------
     def _build_field(self, centers):
@@ -298,11 +323,20 @@ class Solver:
         return self._postprocess(centers, X, field, C, eext, it, res)
 
     # -- default path: rotation-based M2L (translate.py) ------------------------
-    def _local(self, centers, C, Q, tol_f):
-        """Local coefficients (N, (Q+1)^2) of the potential of the other spheres on each S_i."""
+    def _local(self, centers, C, Q, tol_f, tree=None):
+        """Local coefficients (N, (Q+1)^2) of the potential of the other spheres on each S_i
+        (far spheres grouped into the cells of ``tree``, a :class:`.spheretree.SphereTree`)."""
         B = np.empty((self.N, (Q + 1) ** 2))
+        C = np.ascontiguousarray(C, float)
+        if tree is not None:
+            t = tree
+            spheretree.m2l_local_tree(
+                centers, self.radii, C, self.L, Q, float(np.log(tol_f)),
+                spheretree.acceptance(self.L, tol_f), t.z, t.R, t.perm, t.first, t.count,
+                t.child0, t.nchild, *translate.sparse_tables(self.L), spheretree.m2m_table(self.L), B)
+            return B
         kern = translate.m2l_local if self._parallel else translate.m2l_local_serial
-        kern(centers, self.radii, np.ascontiguousarray(C, float), self.L, Q, self.L,
+        kern(centers, self.radii, C, self.L, Q, self.L,
              float(np.log(tol_f)), *translate.sparse_tables(self.L), B)
         return B
 
@@ -325,7 +359,11 @@ class Solver:
         lfac = (g.degree / 1.0)[None, :] / self.radii[:, None]          # l / a_i
         scale = (self.dk[:, None] / self.D)[:, 1:]
         field_tol = 0.1 * self.tol
-        force_tol = min(1e-2 * self.tol, 1e-7)
+        # Forces and energy from the same local expansions, truncated at the field
+        # tolerance: on the 50- and 1000-sphere agglomerates (kappa_p = 10, tol 1e-4) the
+        # truncation changes the forces by 1.9e-7 / 1.3e-6 of max |F| against a 1e-9
+        # evaluation (1e-3 is the discretisation error at 392 patches) and U by < 1e-8.
+        force_tol = field_tol
 
         def en_coeffs(B):                    # Pi_lm[eps0 E_others . n], l >= 1
             return -(lfac * B[:, :nc])[:, 1:]
@@ -333,48 +371,42 @@ class Solver:
         C0 = np.zeros((N, nc))
         C0[:, 0] = self.c00
         coupled = np.any(self.dk != 0.0)
-        Bf = None
+        tree = spheretree.build_tree(centers, self.radii) if N >= self.tree_min else None
+
+        def local(C, Q, tol_f):
+            return self._local(centers, C, Q, tol_f, tree)
+
         if coupled:
+            # Bf: local coefficients (degree L + 1) of the potential of the other spheres'
+            # current densities -- the residual, the forces and the energy.  At a cold start
+            # those of the fixed monopoles; then updated by superposition with each GMRES
+            # correction y, evaluated to the accuracy its size needs (|y| << |x| when warm).
+            Bmono = self._local_monopoles(centers, L + 1, force_tol)
             # ||b||, b = -D^-1 dk Pi[(e(monopoles) + e_ext) . n]
-            bvec = -scale * (en_coeffs(self._local_monopoles(centers, L, field_tol)) + en_ext)
-            bnorm = np.linalg.norm(bvec)
-            x = np.zeros((N, nc - 1)) if self._x is None else np.array(self._x, float).reshape(N, nc - 1)
+            bnorm = np.linalg.norm(-scale * (en_coeffs(Bmono) + en_ext))
+            if self._x is None:
+                x = np.zeros((N, nc - 1))
+                Bf = Bmono
+            else:
+                x = np.array(self._x, float).reshape(N, nc - 1)
+                C = C0.copy()
+                C[:, 1:] = x
+                Bf = local(C, L + 1, force_tol)
 
             tol_mv = field_tol
 
             def matvec(v):
                 Cv = np.zeros((N, nc))
                 Cv[:, 1:] = v.reshape(N, nc - 1)
-                return v + (scale * en_coeffs(self._local(centers, Cv, L, tol_mv))).ravel()
+                return v + (scale * en_coeffs(local(Cv, L, tol_mv))).ravel()
 
-            # Evaluations: the residual b - A x at the warm start (at the force tolerance,
-            # degree L + 1, when the previous solve needed no iteration -- then it also
-            # gives the forces), GMRES on the correction, then one evaluation at the force
-            # tolerance that yields the true residual, the forces and the energy.
             it = 0
-            warm = self._x is not None
-            force_eval = self._last_it == 0
-            r = bvec
             while True:
-                Bf = None
-                if warm:
-                    C = C0.copy()
-                    C[:, 1:] = x
-                    if force_eval:
-                        Bf = self._local(centers, C, L + 1, force_tol)
-                        en = en_coeffs(Bf)
-                    else:
-                        en = en_coeffs(self._local(centers, C, L, field_tol))
-                    r = -x - scale * (en + en_ext)          # b - A x
-                warm = True
+                r = -x - scale * (en_coeffs(Bf) + en_ext)          # b - A x
                 rn = np.linalg.norm(r)
                 res = rn / bnorm if bnorm > 0 else 0.0
                 if res <= self.tol or it >= self.maxiter:
-                    if Bf is not None:
-                        break
-                    force_eval = True
-                    continue
-                force_eval = True
+                    break
                 # inexact Krylov: the correction y (A y = r, |r| = res |b|) needs the
                 # operator only to relative accuracy ~ 0.1 tol / res (0.05 and a 3e-3 cap for margin)
                 tol_mv = min(3e-3, max(field_tol, 0.05 * self.tol / res))
@@ -382,7 +414,13 @@ class Solver:
                 y, k, _ = gmres(matvec, r.ravel(), tol=0.7 * self.tol * bnorm / rn,
                                 maxiter=self.maxiter - it, final_residual=False)
                 it += k
-                x = x + y.reshape(N, nc - 1)
+                y = y.reshape(N, nc - 1)
+                x = x + y
+                yn = np.linalg.norm(y)
+                Cy = np.zeros((N, nc))
+                Cy[:, 1:] = y
+                tol_y = min(3e-3, max(force_tol, force_tol * np.linalg.norm(x) / yn)) if yn > 0 else force_tol
+                Bf = Bf + local(Cy, L + 1, tol_y)
             if not (res <= self.tol):
                 msg = (f"BEM GMRES did not converge: relative residual {res:.3e} > tol "
                        f"{self.tol:.1e} after {it} iterations")
@@ -391,12 +429,10 @@ class Solver:
                 warnings.warn(msg, BEMConvergenceWarning, stacklevel=2)
         else:
             x, it, res = np.zeros((N, nc - 1)), 0, 0.0
+            Bf = local(C0, L + 1, force_tol)
         self._x = x.copy()
-        self._last_it = int(it)
         C = C0.copy()
         C[:, 1:] = x
-        if Bf is None:
-            Bf = self._local(centers, C, L + 1, force_tol)
         return self._postprocess_m2l(centers, X, C, Bf, eext, it, res)
 
     def _postprocess_m2l(self, centers, X, C, Bf, eext, it, res):

@@ -176,6 +176,16 @@ def _zrot(v, lmax, cm, sm, sign):
 
 
 @njit(fastmath=True, inline="always")
+def _multiples(c, s, n, cm, sm):
+    """cm[m], sm[m] = cos, sin of m * angle for m <= n, from c, s of the angle."""
+    cm[0] = 1.0
+    sm[0] = 0.0
+    for m in range(1, n + 1):
+        cm[m] = cm[m - 1] * c - sm[m - 1] * s
+        sm[m] = sm[m - 1] * c + cm[m - 1] * s
+
+
+@njit(fastmath=True, inline="always")
 def _srot(v, tmp, lmax, ptr, col, val):
     """v <- M v on degrees 1..lmax, M block-diagonal in CSR (rows = coefficient index)."""
     n = (lmax + 1) * (lmax + 1)
@@ -189,9 +199,10 @@ def _srot(v, tmp, lmax, ptr, col, val):
 
 
 @njit(fastmath=True, cache=True)
-def _m2l_target(i, centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T, out):
-    N = centers.shape[0]
-    ncL = (L + 1) * (L + 1)
+def _m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc,
+                Tv, T, out):
+    """out[i] = local coefficients (degree <= Q, scale ai) at the target centre xi of the
+    exterior series sum_lm A[j, lm] (src_r[j]/|X|)^(l+1) Y_lm about src_c[j], j in idx[:nidx]."""
     ncQ = (Q + 1) * (Q + 1)
     va = np.empty(ncQ)
     vb = np.empty(ncQ)
@@ -204,14 +215,12 @@ def _m2l_target(i, centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc, T
     an = np.empty(Q + 2)
     sbm = np.empty(Q + 2)
     acc = np.zeros(ncQ)
-    ai = radii[i]
-    for j in range(N):
-        if j == i:
-            continue
-        aj = radii[j]
-        d0 = centers[i, 0] - centers[j, 0]
-        d1 = centers[i, 1] - centers[j, 1]
-        d2 = centers[i, 2] - centers[j, 2]
+    for t_ in range(nidx):
+        j = idx[t_]
+        aj = src_r[j]
+        d0 = xi[0] - src_c[j, 0]
+        d1 = xi[1] - src_c[j, 1]
+        d2 = xi[2] - src_c[j, 2]
         rho2 = d0 * d0 + d1 * d1
         D = np.sqrt(rho2 + d2 * d2)
         p = min(L, pcap)
@@ -244,10 +253,8 @@ def _m2l_target(i, centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc, T
             cm[m] = cm[m - 1] * ca - sm[m - 1] * sa
             sm[m] = sm[m - 1] * ca + cm[m - 1] * sa
         # source vector
-        for l in range(p + 1):
-            f = aj / (2 * l + 1)
-            for k in range(l * l, (l + 1) * (l + 1)):
-                va[k] = f * C[j, k]
+        for k in range((p + 1) * (p + 1)):
+            va[k] = A[j, k]
         # forward rotation: Zrot(alpha), J^T, Zrot(beta), J
         _zrot(va, p, cm, sm, 1.0)
         _srot(va, tmp, p, Tp, Tc, Tv)
@@ -305,16 +312,47 @@ def m2l_local(centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T,
     Source degree p_ij <= min(L, pcap), target degree q_ij <= Q (Q = L or L + 1).
     """
     N = centers.shape[0]
+    A = exterior_coefficients(C, radii, L)
     for i in prange(N):
-        _m2l_target(i, centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T, out)
+        idx = _others(i, N)
+        _m2l_target(i, centers[i], radii[i], centers, radii, A, idx, N - 1, L, Q, pcap, log_tol,
+                    Jp, Jc, Jv, Tp, Tc, Tv, T, out)
 
 
 @njit(fastmath=True, cache=True)
 def m2l_local_serial(centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T, out):
     """Serial build of :func:`m2l_local` (few spheres: no parallel start-up)."""
     N = centers.shape[0]
+    A = exterior_coefficients(C, radii, L)
     for i in range(N):
-        _m2l_target(i, centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T, out)
+        idx = _others(i, N)
+        _m2l_target(i, centers[i], radii[i], centers, radii, A, idx, N - 1, L, Q, pcap, log_tol,
+                    Jp, Jc, Jv, Tp, Tc, Tv, T, out)
+
+
+@njit(cache=True)
+def _others(i, N):
+    """All sphere indices but i."""
+    idx = np.empty(max(N - 1, 1), np.int64)
+    k = 0
+    for j in range(N):
+        if j != i:
+            idx[k] = j
+            k += 1
+    return idx
+
+
+@njit(fastmath=True, cache=True)
+def exterior_coefficients(C, radii, L):
+    """A_jlm = a_j C_jlm / (2l+1): sphere j's exterior potential sum A (a_j/|X|)^(l+1) Y_lm
+    (eps0 psi [C/m]) of its density C_j (real Y_lm, C/m^2)."""
+    A = np.empty((C.shape[0], (L + 1) * (L + 1)))
+    for j in range(C.shape[0]):
+        for l in range(L + 1):
+            f = radii[j] / (2 * l + 1)
+            for k in range(l * l, (l + 1) * (l + 1)):
+                A[j, k] = f * C[j, k]
+    return A
 
 
 @lru_cache(maxsize=8)
@@ -408,3 +446,48 @@ def monopole_local_serial(centers, radii, A0, Q, log_tol, Nn, out):
     N = centers.shape[0]
     for i in range(N):
         _monopole_target(i, centers, radii, A0, Q, log_tol, Nn, out)
+
+
+@njit(fastmath=True, cache=True)
+def rotate_coefficients(C, R, L, Jp, Jc, Jv, Tp, Tc, Tv, out):
+    """Coefficients of the rotated densities: out_i(u) = C_i(R_i^T u), i.e. sphere i's
+    density carried along by the rotation R_i (N, 3, 3); C, out (N, (L+1)^2), real Y_lm.
+
+    R_i^T = Rz(a) Ry(b) Rz(c) (z-y-z Euler angles); f o Rz is the in-degree (m, -m)
+    rotation, f o Ry(b) = f o (P^-1 Rz(b) P) with P = Rx(90 deg) tabulated (J = f o P,
+    its transpose f o P^-1), so the whole rotation is O(L^3) per sphere."""
+    N = C.shape[0]
+    nc = (L + 1) * (L + 1)
+    v = np.empty(nc)
+    tmp = np.empty(nc)
+    cm = np.empty(L + 1)
+    sm = np.empty(L + 1)
+    for i in range(N):
+        # M = R^T: M[0,2] = R[2,0] etc.
+        m02 = R[i, 2, 0]
+        m12 = R[i, 2, 1]
+        m22 = R[i, 2, 2]
+        m20 = R[i, 0, 2]
+        m21 = R[i, 1, 2]
+        sb = np.sqrt(m02 * m02 + m12 * m12)
+        b = np.arctan2(sb, m22)
+        if sb > 1e-12:
+            a = np.arctan2(m12, m02)
+            c = np.arctan2(m21, -m20)
+        elif m22 > 0.0:
+            a = np.arctan2(R[i, 0, 1], R[i, 0, 0])       # M = Rz(a): M[1,0] = R[0,1]
+            c = 0.0
+        else:
+            a = np.arctan2(-R[i, 0, 1], -R[i, 0, 0])
+            c = 0.0
+        for k in range(nc):
+            v[k] = C[i, k]
+        for ang, step in ((a, 0), (b, 1), (c, 2)):
+            if step == 1:
+                _srot(v, tmp, L, Tp, Tc, Tv)
+            _multiples(np.cos(ang), np.sin(ang), L, cm, sm)
+            _zrot(v, L, cm, sm, 1.0)
+            if step == 1:
+                _srot(v, tmp, L, Jp, Jc, Jv)
+        for k in range(nc):
+            out[i, k] = v[k]

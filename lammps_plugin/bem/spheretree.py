@@ -1,0 +1,241 @@
+"""Far field of many spheres through cell multipoles (an octree over the sphere centres).
+
+The pair translations of :mod:`.translate` cost a fixed ~0.2 us per pair even at degree 1,
+and at N = 1000 nine pairs in ten are far: all-pairs makes a 1000-sphere update scale as
+~N^1.5.  Here the spheres are grouped into the cells of an octree (leaves of <= ``LEAF``
+spheres).  Each cell k carries the exterior series of all its spheres about its centre
+z_k, of degree L, scaled by its radius R_k = max_j (|c_j - z_k| + a_j):
+
+    p_k(X) = sum_lm M_klm (R_k/|X - z_k|)^(l+1) Y_lm,
+
+built upward (sphere -> leaf, child -> parent) by exact multipole-to-multipole shifts:
+rotate the shift s = c_old - z_new onto z (as the pair M2L does), shift axially,
+
+    M'_nm = sum_{l=|m|..n} C(n-|m|, l-|m|) (N_l|m| / N_n|m|) (|s|/R')^(n-l) (a/R')^(l+1) M_lm,
+
+(from R_n^m(x + t z) = sum_k t^k/k! R_(n-k)^m(x) for regular solid harmonics
+R_n^m = r^n P_n^m e^(i m phi)/(n+m)!, N_lm the orthonormal Y_lm normalisation) and rotate
+back.  A target sphere i takes a whole cell as one source, through the same pair M2L, when
+R_k + a_i <= theta |c_i - z_k|; then R_k/(|c_i - z_k| - a_i) < theta and the cell series,
+truncated at L, is accurate to theta^(L+1) <= tol (theta = tol^(1/(L+1)), at most 0.5),
+the same relative truncation the pair translations use.  Spheres of cells that are not
+accepted, down to the leaves, are taken one by one.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from math import comb
+
+import numpy as np
+from numba import njit, prange
+
+from . import translate
+from .translate import _multiples, _srot, _zrot
+
+#: spheres per leaf cell
+LEAF = 8
+
+
+@dataclass
+class SphereTree:
+    """Octree over sphere centres, cells in breadth-first order (children after parents).
+
+    ``z`` (nc, 3) cell centres [m] (centroid of the member centres), ``R`` (nc,) cell radii
+    [m]; ``first``/``count`` index ``perm`` (a cell's spheres); ``child0``/``nchild`` the
+    contiguous children (nchild = 0: a leaf)."""
+
+    z: np.ndarray
+    R: np.ndarray
+    perm: np.ndarray
+    first: np.ndarray
+    count: np.ndarray
+    child0: np.ndarray
+    nchild: np.ndarray
+
+
+def build_tree(centers: np.ndarray, radii: np.ndarray, leaf: int = LEAF) -> SphereTree:
+    """Split at the bounding-box centre until a cell holds <= ``leaf`` spheres."""
+    N = len(centers)
+    cells = [np.arange(N)]
+    child0, nchild = [0], [0]
+    k = 0
+    while k < len(cells):
+        idx = cells[k]
+        if len(idx) > leaf:
+            x = centers[idx]
+            mid = 0.5 * (x.min(0) + x.max(0))
+            octant = ((x[:, 0] > mid[0]).astype(int) + 2 * (x[:, 1] > mid[1]) + 4 * (x[:, 2] > mid[2]))
+            kids = [idx[octant == o] for o in range(8) if np.any(octant == o)]
+            child0[k], nchild[k] = len(cells), len(kids)
+            for kid in kids:
+                cells.append(kid)
+                child0.append(0)
+                nchild.append(0)
+        k += 1
+    # leaves in breadth-first order own contiguous ranges of perm
+    perm = np.empty(N, np.int64)
+    first = np.zeros(len(cells), np.int64)
+    count = np.array([len(c) for c in cells], np.int64)
+    pos = 0
+    order = [0]
+    while order:                               # depth-first: every cell's spheres contiguous
+        c = order.pop()
+        first[c] = pos if nchild[c] == 0 else -1
+        if nchild[c] == 0:
+            perm[pos:pos + count[c]] = cells[c]
+            pos += count[c]
+        else:
+            order.extend(range(child0[c] + nchild[c] - 1, child0[c] - 1, -1))
+    z = np.array([centers[c].mean(0) for c in cells])
+    R = np.array([np.max(np.linalg.norm(centers[c] - z[i], axis=1) + radii[c]) for i, c in enumerate(cells)])
+    return SphereTree(z=np.ascontiguousarray(z), R=R, perm=perm, first=first, count=count,
+                      child0=np.array(child0, np.int64), nchild=np.array(nchild, np.int64))
+
+
+@lru_cache(maxsize=8)
+def m2m_table(L: int) -> np.ndarray:
+    """W[m, n, l] = C(n-m, l-m) N_lm / N_nm (l <= n <= L): the axial M2M of the docstring."""
+    Nn = translate.legendre_norms(L)          # (its sqrt 2 for m > 0 cancels in the ratio)
+    W = np.zeros((L + 1, L + 1, L + 1))
+    for m in range(L + 1):
+        for n in range(m, L + 1):
+            for l in range(m, n + 1):
+                W[m, n, l] = comb(n - m, l - m) * Nn[l, m] / Nn[n, m]
+    return W
+
+
+@njit(fastmath=True, cache=True)
+def _m2m_add(src, j, a, s0, s1, s2, R, L, Jp, Jc, Jv, Tp, Tc, Tv, W, dst, k):
+    """dst[k] += the exterior series src[j] (scale a, centre c) re-expanded about z = c - s
+    with scale R, degrees <= L (a source degree l only feeds degrees >= l: the result is
+    exact up to the truncation at L)."""
+    nc = (L + 1) * (L + 1)
+    va = np.empty(nc)
+    vb = np.empty(nc)
+    tmp = np.empty(nc)
+    cm = np.empty(L + 1)
+    sm = np.empty(L + 1)
+    cbm = np.empty(L + 1)
+    sbm = np.empty(L + 1)
+    pw = np.empty(L + 1)
+    rw = np.empty(L + 2)
+    rho2 = s0 * s0 + s1 * s1
+    D = np.sqrt(rho2 + s2 * s2)
+    for t in range(nc):
+        va[t] = src[j, t]
+    if D > 0.0:
+        rho = np.sqrt(rho2)
+        if rho > 1e-300 * D:
+            ca, sa = s0 / rho, s1 / rho
+        else:
+            ca, sa = 1.0, 0.0
+        _multiples(ca, sa, L, cm, sm)
+        _multiples(s2 / D, rho / D, L, cbm, sbm)
+        # the pair M2L's rotation onto the shift axis (translate.py) and back below
+        _zrot(va, L, cm, sm, 1.0)
+        _srot(va, tmp, L, Tp, Tc, Tv)
+        _zrot(va, L, cbm, sbm, 1.0)
+        _srot(va, tmp, L, Jp, Jc, Jv)
+    t_ = D / R
+    pw[0] = 1.0
+    for n in range(1, L + 1):
+        pw[n] = pw[n - 1] * t_
+    rw[0] = 1.0
+    for n in range(1, L + 2):
+        rw[n] = rw[n - 1] * (a / R)
+    for m in range(L + 1):
+        for n in range(m, L + 1):
+            sp = 0.0
+            sn = 0.0
+            for l in range(m, n + 1):
+                f = W[m, n, l] * pw[n - l] * rw[l + 1]
+                sp += f * va[l * l + l + m]
+                sn += f * va[l * l + l - m]
+            vb[n * n + n + m] = sp
+            if m > 0:
+                vb[n * n + n - m] = sn
+    if D > 0.0:
+        _srot(vb, tmp, L, Tp, Tc, Tv)
+        _zrot(vb, L, cbm, sbm, -1.0)
+        _srot(vb, tmp, L, Jp, Jc, Jv)
+        _zrot(vb, L, cm, sm, -1.0)
+    for t in range(nc):
+        dst[k, t] += vb[t]
+
+
+@njit(parallel=True, fastmath=True, cache=True)
+def cell_multipoles(centers, radii, A, L, P, z, R, perm, first, count, child0, nchild,
+                    Jp, Jc, Jv, Tp, Tc, Tv, W):
+    """(nc, (L+1)^2) exterior coefficients of every cell, degrees <= P (upward pass: the
+    leaves in parallel, then every parent after its children)."""
+    ncell = z.shape[0]
+    M = np.zeros((ncell, (L + 1) * (L + 1)))
+    for k in prange(ncell):
+        if nchild[k] == 0:
+            for t in range(first[k], first[k] + count[k]):
+                j = perm[t]
+                _m2m_add(A, j, radii[j], centers[j, 0] - z[k, 0], centers[j, 1] - z[k, 1],
+                         centers[j, 2] - z[k, 2], R[k], P, Jp, Jc, Jv, Tp, Tc, Tv, W, M, k)
+    for k in range(ncell - 1, -1, -1):
+        if nchild[k] > 0:
+            for c in range(child0[k], child0[k] + nchild[k]):
+                _m2m_add(M, c, R[c], z[c, 0] - z[k, 0], z[c, 1] - z[k, 1], z[c, 2] - z[k, 2],
+                         R[k], P, Jp, Jc, Jv, Tp, Tc, Tv, W, M, k)
+    return M
+
+
+@njit(cache=True)
+def _sources(i, xi, ai, N, z, R, perm, first, count, child0, nchild, theta, idx, stack):
+    """Sources of target i: cells accepted whole (index N + k) and single spheres."""
+    n = 0
+    top = 1
+    stack[0] = 0
+    while top > 0:
+        top -= 1
+        k = stack[top]
+        d = np.sqrt((xi[0] - z[k, 0]) ** 2 + (xi[1] - z[k, 1]) ** 2 + (xi[2] - z[k, 2]) ** 2)
+        if count[k] > 1 and R[k] + ai <= theta * d:
+            idx[n] = N + k
+            n += 1
+        elif nchild[k] == 0:
+            for t in range(first[k], first[k] + count[k]):
+                j = perm[t]
+                if j != i:
+                    idx[n] = j
+                    n += 1
+        else:
+            for c in range(child0[k], child0[k] + nchild[k]):
+                stack[top] = c
+                top += 1
+    return n
+
+
+@njit(parallel=True, fastmath=True, cache=True)
+def m2l_local_tree(centers, radii, C, L, Q, log_tol, theta, z, R, perm, first, count, child0,
+                   nchild, Jp, Jc, Jv, Tp, Tc, Tv, T, W, out):
+    """As :func:`.translate.m2l_local` (pcap = L), far spheres grouped into cells."""
+    N = centers.shape[0]
+    ncell = z.shape[0]
+    A = translate.exterior_coefficients(C, radii, L)
+    # an accepted cell is seen under R/(D - a_i) < theta: degree P meets the tolerance
+    P = L
+    if theta < 1.0:
+        P = min(L, max(1, int(np.ceil(log_tol / np.log(theta))) - 1))
+    M = cell_multipoles(centers, radii, A, L, P, z, R, perm, first, count, child0, nchild,
+                        Jp, Jc, Jv, Tp, Tc, Tv, W)
+    S = np.concatenate((A, M))
+    sc = np.concatenate((centers, z))
+    sr = np.concatenate((radii, R))
+    for i in prange(N):
+        idx = np.empty(N + ncell, np.int64)
+        stack = np.empty(8 * ncell + 8, np.int64)
+        n = _sources(i, centers[i], radii[i], N, z, R, perm, first, count, child0, nchild, theta,
+                     idx, stack)
+        translate._m2l_target(i, centers[i], radii[i], sc, sr, S, idx, n, L, Q, L, log_tol,
+                              Jp, Jc, Jv, Tp, Tc, Tv, T, out)
+
+
+def acceptance(L: int, tol: float) -> float:
+    """theta with theta^(L+1) = tol (the tightest tolerance the tree is used at), <= 0.5."""
+    return min(0.5, float(tol) ** (1.0 / (L + 1)))
