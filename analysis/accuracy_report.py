@@ -238,6 +238,34 @@ def treecode_rows(quick, x):
     return rows
 
 
+def octree_rows(quick):
+    """Far spheres through octree cell multipoles (bem/spheretree.py, used from 200 spheres on)
+    against pair-by-pair translations, same settings (392 nodes, tol 1e-4), cold solves."""
+    import bem_benchmark as B
+
+    from lammps_plugin import bem
+
+    rows = []
+    for n in ((200,) if quick else (200, 1000)):
+        x, q = B.system(n)
+        res = {}
+        for label, tree_min in (("pair by pair", 10 ** 9), ("octree cells", 2)):
+            S = bem.Solver(np.full(n, RP), q, 10.0)
+            S.tree_min = tree_min
+
+            def run():
+                S._x = None
+                return S.solve(x)
+            t, res[label] = timed(run, 1)
+            r = res[label]
+            ref = res["pair by pair"]
+            rows.append(dict(workload=f"{n}-particle agglomerate, κp=10, cold solve", knob="far field", value=label,
+                             force_err=float(np.abs(r.forces - ref.forces).max() / np.abs(ref.forces).max()),
+                             u_err=abs(r.interaction_energy - ref.interaction_energy) / abs(ref.interaction_energy),
+                             time_s=t, iterations=r.iterations, default=tree_min == 2))
+    return rows
+
+
 def pareto_plot(rows, path, knob="n_patches"):
     import matplotlib
 
@@ -292,6 +320,7 @@ def build(out: Path, quick: bool) -> str:
     meth_rows += agglomerate_method_rows(quick, x50, q50, fine50)
     pareto_plot(meth_rows, out / "pareto_method.png", knob="method")
     tree_rows = treecode_rows(quick, x50)
+    oct_rows = octree_rows(quick)
     imp_rows, imp_tmax = impact_resolution_rows(quick)
     ext_text, _ = extreme_cases.report(quick)
     int_rows, int_tmax = interval_rows(quick)
@@ -333,6 +362,12 @@ def build(out: Path, quick: bool) -> str:
           "",
           fmt_table(tree_rows, [("workload", "workload"), ("knob", "knob"), ("value", "value"), ("θ", "theta"),
                                 ("p", "order"), ("max field error", "force_err"), ("time [s]", "time_s")]),
+          "## Far field of many spheres: octree cells (N ≥ 200)", "",
+          "From 200 spheres on the solver takes far spheres through the cell multipoles of an octree "
+          "(lammps_plugin/bem/spheretree.py; a cell enters whole when (R_cell + a_i)/distance ≤ tol^(1/(L+1)), "
+          "so its truncation is bounded by the pair translations' tolerance). Errors: against the same solve "
+          "pair by pair.", "",
+          fmt_table(oct_rows, cols),
           "## 50-particle impact: patches per particle (error on the dynamics)", "",
           f"Charged impact (κp = 10, seed 1, v_im = 0.25 m/s, {imp_tmax * 1e6:g} µs window containing the impact, "
           "BEM every 40 steps); error = final positions against the same run at 800 nodes.", "",

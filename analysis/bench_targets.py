@@ -10,10 +10,13 @@
    solver uses instead (pair translations of the per-sphere expansions, one operator
    application = the field of all other spheres on every sphere);
 3. full impacts (0.085 s physical): with ``--full-impacts`` runs neutral (driver's stop
-   rule), kappa_p = 1 and kappa_p = 10 (adaptive update rule, bem_adapt = 3e-3) into
-   runs/bench_full/ (about an hour on 2 cores); otherwise reads the summaries found there;
+   rule), kappa_p = 1 (Coulomb forces every 20 steps) and kappa_p = 10 (adaptive update
+   rule, bem_adapt = 3e-3, callback every 20 steps) into runs/bench_full/ (about 35 min on
+   2 cores); otherwise reads the summaries found there;
 4. 1000 spheres (392,000 nodes): warm update time and peak resident memory (a fresh
-   subprocess per size, ru_maxrss), and the cost exponent 50 -> 200 -> 1000;
+   subprocess per size, ru_maxrss), and the cost exponent 50 -> 200 -> 1000 -- on the two
+   cores (N = 50 runs its pair kernels serially, N >= 200 on numba threads) and on one
+   thread (the algorithm's own scaling, independent of the load on the other core);
 5. numba compilation caching: a fresh process's first solve minus its second (cold) one.
 Each number is measured in this run; ratios are side by side.
 """
@@ -58,9 +61,14 @@ print(json.dumps(dict(import_s=t_imp, first=first, second=second, warm=float(np.
 """
 
 
-def child(n, steps):
+def child(n, steps, threads=None):
+    import os
+
+    env = dict(os.environ)
+    if threads:
+        env["NUMBA_NUM_THREADS"] = str(threads)
     out = subprocess.run([sys.executable, "-c", CHILD.format(root=str(ROOT), n=n, steps=steps)],
-                         capture_output=True, text=True, check=True)
+                         capture_output=True, text=True, check=True, env=env)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -119,7 +127,7 @@ def run_full_impacts():
     from lammps_plugin.runner import INPUTS_DIR, run_deck
 
     base = {"vim": 0.25, "tmax": 0.085, "dump_every": 40000, "thermo_every": 40000}
-    cases = {"neutral": {"charged": 0}, "kp1": {"charged": 1, "kappa_p": 1, "bem_every": 20, "bem_adapt": 3e-3},
+    cases = {"neutral": {"charged": 0}, "kp1": {"charged": 1, "kappa_p": 1, "bem_every": 20},
              "kp10": {"charged": 1, "kappa_p": 10, "bem_every": 20, "bem_adapt": 3e-3}}
     for name, extra in cases.items():
         run_deck(INPUTS_DIR / "impact.lmp", {**base, **extra}, ROOT / "runs" / "bench_full" / name, progress=True)
@@ -172,6 +180,9 @@ def main(argv=None):
              res[1000]["maxrss_gb"] <= 4)
         e = math.log(w[1000] / w[50]) / math.log(1000 / 50)
         line(4, f"cost exponent 50 -> 1000 (200: {w[200]:.2f} s, 50: {w[50]:.3f} s)", f"{e:.2f}", "<= 1.2", e <= 1.2)
+        w1 = {n: child(n, 2 if n > 200 else 4, threads=1)["warm"] for n in (50, 1000)}
+        e1 = math.log(w1[1000] / w1[50]) / math.log(1000 / 50)
+        line(4, f"  same on one thread (1000: {w1[1000]:.2f} s, 50: {w1[50]:.3f} s)", f"{e1:.2f}", "<= 1.2", e1 <= 1.2)
     if 5 not in skip:
         r1, r2 = child(50, 1), child(50, 1)
         comp = r2["first"] - r2["second"]

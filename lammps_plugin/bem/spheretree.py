@@ -35,6 +35,8 @@ from .translate import _multiples, _srot, _zrot
 
 #: spheres per leaf cell
 LEAF = 8
+#: largest opening ratio (R_cell + a_i)/distance, whatever the tolerance
+THETA_MAX = 0.5
 
 
 @dataclass
@@ -237,5 +239,5 @@ def m2l_local_tree(centers, radii, C, L, Q, log_tol, theta, z, R, perm, first, c
 
 
 def acceptance(L: int, tol: float) -> float:
-    """theta with theta^(L+1) = tol (the tightest tolerance the tree is used at), <= 0.5."""
-    return min(0.5, float(tol) ** (1.0 / (L + 1)))
+    """theta with theta^(L+1) = tol (the evaluation's truncation tolerance), at most THETA_MAX."""
+    return min(THETA_MAX, float(tol) ** (1.0 / (L + 1)))
