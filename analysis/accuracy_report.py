@@ -364,7 +364,7 @@ def build(out: Path, quick: bool) -> str:
                                 ("p", "order"), ("max field error", "force_err"), ("time [s]", "time_s")]),
           "## Far field of many spheres: octree cells (N ≥ 200)", "",
           "From 200 spheres on the solver takes far spheres through the cell multipoles of an octree "
-          "(lammps_plugin/bem/spheretree.py; a cell enters whole when (R_cell + a_i)/distance ≤ tol^(1/(L+1)), "
+          "(lammps_plugin/bem/spheretree.py; a cell enters whole when (R_cell + a_i)/distance ≤ min(0.7, tol^(1/(L+1))), "
           "so its truncation is bounded by the pair translations' tolerance). Errors: against the same solve "
           "pair by pair.", "",
           fmt_table(oct_rows, cols),

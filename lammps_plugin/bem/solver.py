@@ -282,7 +282,7 @@ class Solver:
             with _blas_serial():
                 return self._solve_m2l(centers, external_field)
         g = self.grid
-        N, n, nc = self.N, g.n, g.ncoef
+        N, nc = self.N, g.ncoef
         X, field = self._build_field(centers)
         eext = _external_field(external_field, X)
         if eext is not None:
@@ -349,7 +349,7 @@ class Solver:
 
     def _solve_m2l(self, centers, external_field):
         g = self.grid
-        N, n, nc, L = self.N, g.n, g.ncoef, self.L
+        N, nc, L = self.N, g.ncoef, self.L
         X = (centers[:, None, :] + self.radii[:, None, None] * g.nodes[None, :, :]).reshape(-1, 3)
         eext = _external_field(external_field, X)
         en_ext = 0.0

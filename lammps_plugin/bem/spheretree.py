@@ -17,7 +17,7 @@ rotate the shift s = c_old - z_new onto z (as the pair M2L does), shift axially,
 R_n^m = r^n P_n^m e^(i m phi)/(n+m)!, N_lm the orthonormal Y_lm normalisation) and rotate
 back.  A target sphere i takes a whole cell as one source, through the same pair M2L, when
 R_k + a_i <= theta |c_i - z_k|; then R_k/(|c_i - z_k| - a_i) < theta and the cell series,
-truncated at L, is accurate to theta^(L+1) <= tol (theta = tol^(1/(L+1)), at most 0.5),
+truncated at L, is accurate to theta^(L+1) <= tol (theta = tol^(1/(L+1)), at most 0.7),
 the same relative truncation the pair translations use.  Spheres of cells that are not
 accepted, down to the leaves, are taken one by one.
 """
@@ -36,7 +36,7 @@ from .translate import _multiples, _srot, _zrot
 #: spheres per leaf cell
 LEAF = 8
 #: largest opening ratio (R_cell + a_i)/distance, whatever the tolerance
-THETA_MAX = 0.5
+THETA_MAX = 0.7
 
 
 @dataclass
@@ -229,7 +229,10 @@ def m2l_local_tree(centers, radii, C, L, Q, log_tol, theta, z, R, perm, first, c
     S = np.concatenate((A, M))
     sc = np.concatenate((centers, z))
     sr = np.concatenate((radii, R))
-    for i in prange(N):
+    for k in prange(N):
+        # interleaved targets: the agglomerate's inner spheres (more near neighbours, the
+        # costly pairs) come first in index order and would all land on one thread
+        i = (k % 2) * ((N + 1) // 2) + k // 2
         idx = np.empty(N + ncell, np.int64)
         stack = np.empty(8 * ncell + 8, np.int64)
         n = _sources(i, centers[i], radii[i], N, z, R, perm, first, count, child0, nchild, theta,

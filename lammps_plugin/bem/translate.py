@@ -313,7 +313,8 @@ def m2l_local(centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T,
     """
     N = centers.shape[0]
     A = exterior_coefficients(C, radii, L)
-    for i in prange(N):
+    for k in prange(N):
+        i = (k % 2) * ((N + 1) // 2) + k // 2     # interleaved: see spheretree.m2l_local_tree
         idx = _others(i, N)
         _m2l_target(i, centers[i], radii[i], centers, radii, A, idx, N - 1, L, Q, pcap, log_tol,
                     Jp, Jc, Jv, Tp, Tc, Tv, T, out)
