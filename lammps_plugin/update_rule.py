@@ -5,7 +5,7 @@ positions only: translating the whole set changes nothing, rotating it rotates t
 forces with it.  At the last solve the spheres are split into *fragments*
 (connected components of the pairs closer than ``LINK_GAP`` r_p surface to
 surface).  At a later callback each fragment's best-fit rotation R_c since the
-last solve is found (Kabsch, SVD of the 3x3 covariance) and, for every pair (i, j),
+last solve is found (the Kabsch problem, :func:`fit_rotations`) and, for every pair (i, j),
 
     m_ij = |r_ij - R r_ij^last| / (|r_ij^last| - r_i - r_j + r_p),
 
@@ -92,13 +92,16 @@ def fit_rotations(pos, pos_last, labels, R):
                 R[c, a, b] = 1.0 if a == b else 0.0
         if cnt[c] < 2.0 or s2[c] <= 0.0:
             continue
+        for a in range(3):                        # dimensionless: tr M ~ 1 at the optimum
+            for b in range(3):
+                A[c, a, b] /= s2[c]
         converged = False
         for it in range(60):
             w0 = w1 = w2 = 0.0
             dot = 0.0
             for k in range(3):
                 r0, r1, r2 = R[c, 0, k], R[c, 1, k], R[c, 2, k]
-                a0, a1, a2 = A[c, 0, k] / s2[c], A[c, 1, k] / s2[c], A[c, 2, k] / s2[c]
+                a0, a1, a2 = A[c, 0, k], A[c, 1, k], A[c, 2, k]
                 w0 += r1 * a2 - r2 * a1
                 w1 += r2 * a0 - r0 * a2
                 w2 += r0 * a1 - r1 * a0
@@ -108,7 +111,7 @@ def fit_rotations(pos, pos_last, labels, R):
             # from the optimum) take Mueller's step w = g / |tr M| instead
             h00 = h11 = h22 = h01 = h02 = h12 = 0.0
             for k in range(3):
-                a0, a1, a2 = A[c, 0, k] / s2[c], A[c, 1, k] / s2[c], A[c, 2, k] / s2[c]
+                a0, a1, a2 = A[c, 0, k], A[c, 1, k], A[c, 2, k]
                 r0, r1, r2 = R[c, 0, k], R[c, 1, k], R[c, 2, k]
                 h00 += a0 * r0
                 h11 += a1 * r1
@@ -170,7 +173,7 @@ def fit_rotations(pos, pos_last, labels, R):
                     V[k, 2] = -V[k, 2]
                 Rc = V @ U.T
             R[c] = Rc
-        # re-orthonormalise (Gram-Schmidt on the columns): round-off accumulates over callbacks
+        # re-orthonormalise (Gram-Schmidt on the columns): round-off of up to 60 Rodrigues products
         for k in range(3):
             for kk in range(k):
                 d = R[c, 0, k] * R[c, 0, kk] + R[c, 1, k] * R[c, 1, kk] + R[c, 2, k] * R[c, 2, kk]
@@ -221,8 +224,9 @@ def relative_motion(pos, pos_last, radii, rp, labels, R):
 
 @njit(cache=True)
 def hold(pos, pos_last, forces_last, radii, rp, labels, R, eps, order, f_out):
-    """One callback of the rule: fit the fragments' rotations into R (ncomp, 3, 3), measure m, and if m < eps write the held forces R_c(i) F_i^last [N] into
-    f_out[order[i]] (LAMMPS's atom order).  Returns m."""
+    """One callback of the rule: fit the fragments' rotations into R (ncomp, 3, 3), measure
+    m, and if m < eps write the held forces R_c(i) F_i^last [N] into f_out[order[i]]
+    (LAMMPS's atom order).  Returns m."""
     fit_rotations(pos, pos_last, labels, R)
     m = relative_motion(pos, pos_last, radii, rp, labels, R)
     if m < eps:

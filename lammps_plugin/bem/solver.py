@@ -358,18 +358,22 @@ class Solver:
             en_ext = (self._en(eext) @ g.proj.T)[:, 1:]
         lfac = (g.degree / 1.0)[None, :] / self.radii[:, None]          # l / a_i
         scale = (self.dk[:, None] / self.D)[:, 1:]
+        # One truncation tolerance for the residual, the forces and the energy: on the 50-
+        # and 1000-sphere agglomerates (kappa_p = 10, tol 1e-4) it changes the forces by
+        # 1.9e-7 / 1.3e-6 of max |F| against a 1e-9 evaluation (1e-3 is the discretisation
+        # error at 392 patches) and U by < 1e-8.
         field_tol = 0.1 * self.tol
-        # Forces and energy from the same local expansions, truncated at the field
-        # tolerance: on the 50- and 1000-sphere agglomerates (kappa_p = 10, tol 1e-4) the
-        # truncation changes the forces by 1.9e-7 / 1.3e-6 of max |F| against a 1e-9
-        # evaluation (1e-3 is the discretisation error at 392 patches) and U by < 1e-8.
-        force_tol = field_tol
 
         def en_coeffs(B):                    # Pi_lm[eps0 E_others . n], l >= 1
             return -(lfac * B[:, :nc])[:, 1:]
 
-        C0 = np.zeros((N, nc))
-        C0[:, 0] = self.c00
+        def coeffs(v, monopoles):            # all coefficients from the l >= 1 unknowns
+            C = np.zeros((N, nc))
+            if monopoles:
+                C[:, 0] = self.c00
+            C[:, 1:] = v.reshape(N, nc - 1)
+            return C
+
         coupled = np.any(self.dk != 0.0)
         tree = spheretree.build_tree(centers, self.radii) if N >= self.tree_min else None
 
@@ -381,7 +385,7 @@ class Solver:
             # current densities -- the residual, the forces and the energy.  At a cold start
             # those of the fixed monopoles; then updated by superposition with each GMRES
             # correction y, evaluated to the accuracy its size needs (|y| << |x| when warm).
-            Bmono = self._local_monopoles(centers, L + 1, force_tol)
+            Bmono = self._local_monopoles(centers, L + 1, field_tol)
             # ||b||, b = -D^-1 dk Pi[(e(monopoles) + e_ext) . n]
             bnorm = np.linalg.norm(-scale * (en_coeffs(Bmono) + en_ext))
             if self._x is None:
@@ -389,16 +393,12 @@ class Solver:
                 Bf = Bmono
             else:
                 x = np.array(self._x, float).reshape(N, nc - 1)
-                C = C0.copy()
-                C[:, 1:] = x
-                Bf = local(C, L + 1, force_tol)
+                Bf = local(coeffs(x, True), L + 1, field_tol)
 
             tol_mv = field_tol
 
             def matvec(v):
-                Cv = np.zeros((N, nc))
-                Cv[:, 1:] = v.reshape(N, nc - 1)
-                return v + (scale * en_coeffs(local(Cv, L, tol_mv))).ravel()
+                return v + (scale * en_coeffs(local(coeffs(v, False), L, tol_mv))).ravel()
 
             it = 0
             while True:
@@ -417,10 +417,8 @@ class Solver:
                 y = y.reshape(N, nc - 1)
                 x = x + y
                 yn = np.linalg.norm(y)
-                Cy = np.zeros((N, nc))
-                Cy[:, 1:] = y
-                tol_y = min(3e-3, max(force_tol, force_tol * np.linalg.norm(x) / yn)) if yn > 0 else force_tol
-                Bf = Bf + local(Cy, L + 1, tol_y)
+                tol_y = min(3e-3, max(field_tol, field_tol * np.linalg.norm(x) / yn)) if yn > 0 else field_tol
+                Bf = Bf + local(coeffs(y, False), L + 1, tol_y)
             if not (res <= self.tol):
                 msg = (f"BEM GMRES did not converge: relative residual {res:.3e} > tol "
                        f"{self.tol:.1e} after {it} iterations")
@@ -429,10 +427,9 @@ class Solver:
                 warnings.warn(msg, BEMConvergenceWarning, stacklevel=2)
         else:
             x, it, res = np.zeros((N, nc - 1)), 0, 0.0
-            Bf = local(C0, L + 1, force_tol)
+            Bf = self._local_monopoles(centers, L + 1, field_tol)      # sigma_b = 0: monopoles only
         self._x = x.copy()
-        C = C0.copy()
-        C[:, 1:] = x
+        C = coeffs(x, True)
         return self._postprocess_m2l(centers, X, C, Bf, eext, it, res)
 
     def _postprocess_m2l(self, centers, X, C, Bf, eext, it, res):

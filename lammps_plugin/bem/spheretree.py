@@ -230,9 +230,7 @@ def m2l_local_tree(centers, radii, C, L, Q, log_tol, theta, z, R, perm, first, c
     sc = np.concatenate((centers, z))
     sr = np.concatenate((radii, R))
     for k in prange(N):
-        # interleaved targets: the agglomerate's inner spheres (more near neighbours, the
-        # costly pairs) come first in index order and would all land on one thread
-        i = (k % 2) * ((N + 1) // 2) + k // 2
+        i = translate.interleaved(k, N)
         idx = np.empty(N + ncell, np.int64)
         stack = np.empty(8 * ncell + 8, np.int64)
         n = _sources(i, centers[i], radii[i], N, z, R, perm, first, count, child0, nchild, theta,

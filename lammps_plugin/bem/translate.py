@@ -185,6 +185,14 @@ def _multiples(c, s, n, cm, sm):
         sm[m] = sm[m - 1] * c + cm[m - 1] * s
 
 
+@njit(inline="always")
+def interleaved(k, N):
+    """k-th target in the order 0, ceil(N/2), 1, ceil(N/2) + 1, ... (a permutation of 0..N-1):
+    the agglomerates' inner spheres, with the costly near pairs, come first in index order
+    and would otherwise all land in the first thread's contiguous share of a prange."""
+    return (k % 2) * ((N + 1) // 2) + k // 2
+
+
 @njit(fastmath=True, inline="always")
 def _srot(v, tmp, lmax, ptr, col, val):
     """v <- M v on degrees 1..lmax, M block-diagonal in CSR (rows = coefficient index)."""
@@ -314,7 +322,7 @@ def m2l_local(centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T,
     N = centers.shape[0]
     A = exterior_coefficients(C, radii, L)
     for k in prange(N):
-        i = (k % 2) * ((N + 1) // 2) + k // 2     # interleaved: see spheretree.m2l_local_tree
+        i = interleaved(k, N)
         idx = _others(i, N)
         _m2l_target(i, centers[i], radii[i], centers, radii, A, idx, N - 1, L, Q, pcap, log_tol,
                     Jp, Jc, Jv, Tp, Tc, Tv, T, out)
