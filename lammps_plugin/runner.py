@@ -14,6 +14,7 @@ import json
 import math
 import os
 import re
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -185,9 +186,11 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
             if x is None or not math.isfinite(x) or not test(x):
                 raise DeckError(f"{name}: value {raw!r} is out of range; allowed: {allowed}")
 
-    # material overrides invalidate the calibrated damping unless given explicitly
+    plugin = _resolve_contact(variables, values, accepted, verbose=progress)
+
+    # material overrides invalidate the calibrated damping of `contact lammps` unless given
     if any(k in variables for k in MATERIAL_VARS) and not ({"eta_pp", "eta_pw"} & set(variables)) \
-            and "eta_pp" in accepted:
+            and "eta_pp" in accepted and values.get("contact") == "lammps":
         params = {k: float(values[k]) for k in MATERIAL_VARS}
         eta_pp, eta_pw = calibrated_damping(params)
         variables["eta_pp"], variables["eta_pw"] = f"{eta_pp:.6g}", f"{eta_pw:.6g}"
@@ -204,6 +207,10 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
     t0 = time.perf_counter()
     lmp = new_lammps(log=out_dir / ("log.resume.lammps" if resume else "log.lammps"))
     try:
+        if plugin is not None:
+            from .contact_plugin import load
+
+            load(lmp, plugin)
         for k, v in {**variables, "inputs": str(inputs_dir)}.items():
             lmp.command(f"variable {k} index {v}")
         steps_run = 0
@@ -249,6 +256,40 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
         if not keep_open:
             lmp.close()
     return RunResult(out_dir=out_dir, summary=summary, lmp=lmp if keep_open else None, coupling=coupling)
+
+
+CONTACT_MODELS = ("marshall", "lammps")
+
+
+def _resolve_contact(variables: dict, values: dict, accepted: dict, verbose: bool = True):
+    """Settle ``contact`` (marshall|lammps) and return the plugin path to load, or None.
+
+    ``marshall`` needs the compiled plugin (built on first use, cached): if it cannot be
+    built, a run that asked for ``contact marshall`` explicitly stops with the reason, and
+    one that did not falls back to ``contact lammps`` with one line on stderr.  The resolved
+    model is recorded in ``variables`` (so a resume uses the same one).
+    """
+    if "contact" not in accepted:
+        return None
+    explicit = "contact" in variables
+    want = values["contact"]
+    if want not in CONTACT_MODELS:
+        raise DeckError(f"contact: value {want!r} is not allowed; allowed: marshall, lammps")
+    plugin = None
+    if want == "marshall":
+        from .contact_plugin import PluginBuildError, plugin_path
+
+        try:
+            plugin = plugin_path(verbose=verbose)
+        except PluginBuildError as exc:
+            if explicit:
+                raise DeckError(f"contact: marshall needs the compiled contact plugin, which could not "
+                                f"be built: {exc}") from None
+            print(f"warning: the Marshall-Li contact plugin could not be built ({exc}); "
+                  f"this run uses contact lammps", file=sys.stderr, flush=True)
+            want = "lammps"
+    variables["contact"] = values["contact"] = want
+    return plugin
 
 
 def _expand_int(lmp, token: str) -> int:

@@ -1,0 +1,258 @@
+/* Marshall-Li adhesive contact law (Ruan & Li, PRE 106, 034905 (2022), App. A;
+   Marshall, J. Comput. Phys. 228, 1541 (2009); Li & Marshall, J. Comput. Phys. 225,
+   1980 (2007)).  Pure functions shared by pair_style marshall and fix wall/marshall.
+   SI units throughout.  A wall is the limit r_j -> inf, m_j -> inf, omega_j = 0.        */
+
+#ifndef LMP_MARSHALL_LAW_H
+#define LMP_MARSHALL_LAW_H
+
+#include <cmath>
+
+namespace MarshallLaw {
+
+static constexpr double SIX13 = 1.8171205928321397;    // 6^(1/3)
+static constexpr double S_MIN = 0.5503212081491045;    // sqrt(a/a0) at delta = -delta_C: 6^(-1/3)
+
+// per-contact state kept between steps (the contact history), and what single() reports
+enum {
+  H_XIT = 0,    // tangential spring displacement xi_T [m] (3)
+  H_XIR = 3,    // rolling displacement xi_R [m] (3)
+  H_TWIST = 6,  // twisting angle [rad]
+  H_S = 7,      // sqrt(a/a0): warm start of the JKR inversion
+  H_FN = 8,     // last normal force on the lower-ID atom along n, repulsive > 0 [N]
+  H_FT = 9,     // last tangential force on the lower-ID atom [N] (3)
+  H_FR = 12,    // last rolling resistance force [N] (3)
+  H_MQ = 15,    // last twisting moment [N m]
+  H_FC = 16,    // pull-off force F_C [N] (Eq. A2), fixed at creation
+  H_A0 = 17,    // zero-load contact radius a0 [m]
+  H_DC = 18,    // critical overlap delta_C [m]
+  NHIST = 19
+};
+
+// material of a contact pair (mixed for unlike types / the wall)
+struct Material {
+  double Estar;       // effective Young's modulus E* [Pa] (Eq. A2)
+  double Gstar;       // effective shear modulus G* [Pa] (Marshall 2009)
+  double gamma;       // surface energy density gamma [J/m^2]
+  double alpha;       // normal damping factor alpha_n(e) (Marshall 2009)
+  double mu;          // friction factor mu_F
+  double theta_crit;  // critical rolling angle: xi_crit = theta_crit * R [rad]
+  double ratio_t;     // eta_T / eta_N
+  double ratio_r;     // eta_R / eta_N
+};
+
+// JKR scales of Eq. (A2) for effective radius R [m]
+struct Scales {
+  double FC, a0, dC;
+};
+
+inline Scales jkr_scales(const Material &m, double R)
+{
+  Scales s;
+  if (m.gamma > 0.0) {
+    s.FC = 3.0 * M_PI * m.gamma * R;
+    s.a0 = std::cbrt(9.0 * M_PI * m.gamma * R * R / m.Estar);
+    s.dC = s.a0 * s.a0 / (2.0 * SIX13 * R);
+  } else {
+    s.FC = s.a0 = s.dC = 0.0;
+  }
+  return s;
+}
+
+/* sqrt(a/a0) from delta/delta_C on the stable branch a/a0 >= 6^(-2/3):
+   2 s^4 - 4/3 s = dhat / 6^(1/3) is convex in s, so Newton from any start with
+   f' > 0 lands above the root and then decreases monotonically onto it. */
+inline double s_from_dhat(double dhat, double s)
+{
+  const double c = dhat / SIX13;
+  if (c <= -1.0 / SIX13) return S_MIN;
+  if (!(s > S_MIN * 1.0000001)) s = std::sqrt(std::sqrt(std::fmax(c, 0.0) * 0.5 + 1.0)) + 0.5;
+  for (int it = 0; it < 60; ++it) {
+    const double s3 = s * s * s;
+    const double f = 2.0 * s3 * s - (4.0 / 3.0) * s - c;
+    const double fp = 8.0 * s3 - 4.0 / 3.0;
+    double step = f / fp;
+    if (step < -2.0 * s) step = -2.0 * s;    // f' tiny just above S_MIN: bounded jump up
+    s -= step;
+    if (s < S_MIN) return S_MIN;
+    if (std::fabs(step) < 1e-13 * s) break;
+  }
+  return s;
+}
+
+/* Marshall's alpha_n(e): restitution e of a Hertz collision with
+   eta_n = alpha sqrt(M K_n), K_n = 4/3 E* a, is independent of speed; in units
+   where delta'' = -delta^(3/2) - alpha delta^(1/4) delta', delta'(0) = 1. */
+inline double restitution_of_alpha(double alpha)
+{
+  const double h = 2.0e-4;
+  double x = 0.0, v = 1.0;
+  auto acc = [alpha](double x_, double v_) {
+    const double xp = x_ > 0.0 ? x_ : 0.0;
+    return -xp * std::sqrt(xp) - alpha * std::sqrt(std::sqrt(xp)) * v_;
+  };
+  for (int it = 0; it < 1000000; ++it) {
+    const double k1x = v, k1v = acc(x, v);
+    const double k2x = v + 0.5 * h * k1v, k2v = acc(x + 0.5 * h * k1x, v + 0.5 * h * k1v);
+    const double k3x = v + 0.5 * h * k2v, k3v = acc(x + 0.5 * h * k2x, v + 0.5 * h * k2v);
+    const double k4x = v + h * k3v, k4v = acc(x + h * k3x, v + h * k3v);
+    const double xn = x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
+    const double vn = v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+    if (xn < 0.0 && it > 0) {    // linear interpolation of the exit speed at x = 0
+      const double w = x / (x - xn);
+      return -(v + w * (vn - v));
+    }
+    x = xn;
+    v = vn;
+  }
+  return 0.0;
+}
+
+inline double alpha_from_restitution(double e)
+{
+  if (e >= 1.0) return 0.0;
+  double lo = 0.0, hi = 1.0;
+  while (restitution_of_alpha(hi) > e) hi *= 2.0;
+  for (int it = 0; it < 50; ++it) {
+    const double mid = 0.5 * (lo + hi);
+    if (restitution_of_alpha(mid) > e) lo = mid; else hi = mid;
+  }
+  return 0.5 * (lo + hi);
+}
+
+inline void cross(const double *a, const double *b, double *c)
+{
+  c[0] = a[1] * b[2] - a[2] * b[1];
+  c[1] = a[2] * b[0] - a[0] * b[2];
+  c[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+inline double dot(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+
+// project a history vector onto the plane normal to n, keeping its length
+inline void rotate_into_plane(double *xi, const double *n)
+{
+  const double mag0 = dot(xi, xi);
+  if (mag0 == 0.0) return;
+  const double p = dot(xi, n);
+  for (int k = 0; k < 3; ++k) xi[k] -= p * n[k];
+  const double mag1 = dot(xi, xi);
+  if (mag1 > 0.0) {
+    const double f = std::sqrt(mag0 / mag1);
+    for (int k = 0; k < 3; ++k) xi[k] *= f;
+  }
+}
+
+/* One contact between body a and body b (b may be the wall: wb = nullptr, rb = 0).
+   n: unit normal from b to a; delta: overlap [m]; R: effective radius [m];
+   M: effective mass [kg]; vrel = v_a - v_b [m/s]; ra, rb: distances from the centres to
+   the contact plane [m]; wa, wb: angular velocities [rad/s]; dt [s].
+   h: the contact history (NHIST doubles), updated when `update` is true.
+   Returns false (and touches nothing) if the contact is released (delta < -delta_C,
+   or delta < 0 for Hertz).  Otherwise fills force on a (fa), torques on a and b. */
+inline bool contact(const Material &m, const Scales &sc, const double *n, double delta, double R,
+                    double M, const double *vrel, double ra, double rb, const double *wa,
+                    const double *wb, double dt, bool update, double *h, double *fa, double *ta,
+                    double *tb)
+{
+  double a, Fne, s = h[H_S];
+  if (sc.FC > 0.0) {
+    if (delta < -sc.dC) return false;
+    s = s_from_dhat(delta / sc.dC, s);
+    const double ahat = s * s;
+    a = ahat * sc.a0;
+    Fne = 4.0 * sc.FC * (ahat * ahat * ahat - ahat * s);    // Eq. (A1), repulsive > 0
+  } else {    // Hertz limit gamma = 0
+    if (delta < 0.0) return false;
+    a = std::sqrt(R * delta);
+    Fne = 4.0 / 3.0 * m.Estar * a * a * a / R;
+  }
+  const double Kn = 4.0 / 3.0 * m.Estar * a;
+  const double etaN = m.alpha * std::sqrt(M * Kn);
+  const double vn = dot(vrel, n);
+  const double Fn = Fne - etaN * vn;    // along n, on a
+
+  // sliding: spring-dashpot-slider, k_T = 8 G* a, limit mu_F |F_ne + 2 F_C|
+  const double wb0[3] = {0.0, 0.0, 0.0};
+  if (!wb) wb = wb0;
+  double wsum[3], wxn[3], vt[3];
+  for (int k = 0; k < 3; ++k) wsum[k] = ra * wa[k] + rb * wb[k];
+  cross(wsum, n, wxn);
+  for (int k = 0; k < 3; ++k) vt[k] = vrel[k] - vn * n[k] - wxn[k];
+  double *xit = h + H_XIT;
+  if (update) {
+    rotate_into_plane(xit, n);
+    for (int k = 0; k < 3; ++k) xit[k] += vt[k] * dt;
+  }
+  const double kT = 8.0 * m.Gstar * a;
+  const double etaT = m.ratio_t * etaN;
+  double Ft[3];
+  for (int k = 0; k < 3; ++k) Ft[k] = -kT * xit[k] - etaT * vt[k];
+  const double Fscrit = m.mu * std::fabs(Fne + 2.0 * sc.FC);
+  double mag = std::sqrt(dot(Ft, Ft));
+  if (mag > Fscrit) {
+    const double f = mag > 0.0 ? Fscrit / mag : 0.0;
+    for (int k = 0; k < 3; ++k) {
+      Ft[k] *= f;
+      if (update) xit[k] = kT > 0.0 ? -(Ft[k] + etaT * vt[k]) / kT : 0.0;
+    }
+  }
+
+  // rolling: moment k_R xi_R, k_R = 4 F_C (a/a0)^(3/2), slip at |xi_R| = theta_crit R
+  double wrel[3], vl[3];
+  for (int k = 0; k < 3; ++k) wrel[k] = wa[k] - wb[k];
+  cross(wrel, n, vl);
+  for (int k = 0; k < 3; ++k) vl[k] *= R;
+  double *xir = h + H_XIR;
+  if (update) {
+    rotate_into_plane(xir, n);
+    for (int k = 0; k < 3; ++k) xir[k] += vl[k] * dt;
+  }
+  const double kR = sc.FC > 0.0 ? 4.0 * sc.FC * s * s * s : 0.0;    // [N], moment per displacement
+  const double kRf = kR / R;                                      // as a force spring [N/m]
+  const double etaR = m.ratio_r * etaN;
+  double Fr[3];
+  for (int k = 0; k < 3; ++k) Fr[k] = -kRf * xir[k] - etaR * vl[k];
+  const double Frcrit = kR * m.theta_crit;    // = k_R xi_crit / R
+  mag = std::sqrt(dot(Fr, Fr));
+  if (mag > Frcrit) {
+    const double f = mag > 0.0 ? Frcrit / mag : 0.0;
+    for (int k = 0; k < 3; ++k) {
+      Fr[k] *= f;
+      if (update) xir[k] = kRf > 0.0 ? -(Fr[k] + etaR * vl[k]) / kRf : 0.0;
+    }
+  }
+
+  // twisting: k_Q = k_T a^2 / 2, eta_Q = eta_T a^2 / 2, limit (3 pi a / 16) F_s,crit
+  const double wtw = dot(wrel, n);
+  if (update) h[H_TWIST] += wtw * dt;
+  const double kQ = 0.5 * kT * a * a, etaQ = 0.5 * etaT * a * a;
+  double Mq = -kQ * h[H_TWIST] - etaQ * wtw;
+  const double Mqcrit = 3.0 * M_PI * a / 16.0 * Fscrit;
+  if (std::fabs(Mq) > Mqcrit) {
+    Mq = Mq > 0.0 ? Mqcrit : -Mqcrit;
+    if (update) h[H_TWIST] = kQ > 0.0 ? -(Mq + etaQ * wtw) / kQ : 0.0;
+  }
+
+  // forces and torques
+  double nxft[3], nxfr[3];
+  cross(n, Ft, nxft);
+  cross(n, Fr, nxfr);
+  for (int k = 0; k < 3; ++k) {
+    fa[k] = Fn * n[k] + Ft[k];
+    ta[k] = -ra * nxft[k] + R * nxfr[k] + Mq * n[k];
+    tb[k] = -rb * nxft[k] - R * nxfr[k] - Mq * n[k];
+  }
+  h[H_S] = s;
+  h[H_FN] = Fn;
+  for (int k = 0; k < 3; ++k) {
+    h[H_FT + k] = Ft[k];
+    h[H_FR + k] = Fr[k];
+  }
+  h[H_MQ] = Mq;
+  return true;
+}
+
+}    // namespace MarshallLaw
+
+#endif

@@ -1,0 +1,70 @@
+/* Registration of the Marshall-Li contact styles with LAMMPS (`plugin load`).
+   lammpsplugin.h is not shipped with the PyPI wheel: the registration struct is
+   declared here as the LAMMPS manual's "Writing plugins" page defines it; the
+   version string is taken from the running LAMMPS instance. */
+
+#include "fix_marshall_history.h"
+#include "fix_wall_marshall.h"
+#include "lammps.h"
+#include "pair_marshall.h"
+
+using namespace LAMMPS_NS;
+
+extern "C" {
+typedef void *(lammpsplugin_factory1) (void *);
+typedef void *(lammpsplugin_factory2) (void *, int, char **);
+typedef struct {
+  const char *version;
+  const char *style;
+  const char *name;
+  const char *info;
+  const char *author;
+  union {
+    lammpsplugin_factory1 *v1;
+    lammpsplugin_factory2 *v2;
+  } creator;
+  void *handle;
+} lammpsplugin_t;
+typedef void (*lammpsplugin_regfunc)(lammpsplugin_t *, void *);
+}
+
+static Pair *pair_marshall_creator(LAMMPS *lmp)
+{
+  return new PairMarshall(lmp);
+}
+
+static Fix *fix_wall_marshall_creator(LAMMPS *lmp, int narg, char **arg)
+{
+  return new FixWallMarshall(lmp, narg, arg);
+}
+
+static Fix *fix_history_creator(LAMMPS *lmp, int narg, char **arg)
+{
+  return new FixMarshallHistory(lmp, narg, arg);
+}
+
+extern "C" void lammpsplugin_init(void *lmp, void *handle, void *regfunc)
+{
+  lammpsplugin_t plugin;
+  auto register_plugin = (lammpsplugin_regfunc) regfunc;
+  plugin.version = ((LAMMPS *) lmp)->version;
+  plugin.author = "lammps-plugin-charged-agglomerates";
+  plugin.handle = handle;
+
+  plugin.style = "pair";
+  plugin.name = "marshall";
+  plugin.info = "Marshall-Li adhesive contact pair style (Ruan & Li 2022 App. A)";
+  plugin.creator.v1 = (lammpsplugin_factory1 *) &pair_marshall_creator;
+  (*register_plugin)(&plugin, lmp);
+
+  plugin.style = "fix";
+  plugin.name = "wall/marshall";
+  plugin.info = "Marshall-Li adhesive flat wall";
+  plugin.creator.v2 = (lammpsplugin_factory2 *) &fix_wall_marshall_creator;
+  (*register_plugin)(&plugin, lmp);
+
+  plugin.name = "MARSHALL/HISTORY";
+  plugin.info = "contact histories of pair marshall (internal)";
+  plugin.creator.v2 = (lammpsplugin_factory2 *) &fix_history_creator;
+  (*register_plugin)(&plugin, lmp);
+}

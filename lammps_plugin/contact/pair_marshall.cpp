@@ -1,0 +1,336 @@
+/* pair_style marshall: Marshall-Li adhesive contacts (Ruan & Li 2022, App. A).
+   See pair_marshall.h and docs/pair_marshall.md. */
+
+#include "pair_marshall.h"
+
+#include "atom.h"
+#include "comm.h"
+#include "domain.h"
+#include "error.h"
+#include "fix_marshall_history.h"
+#include "force.h"
+#include "memory.h"
+#include "modify.h"
+#include "neigh_list.h"
+#include "neighbor.h"
+#include "update.h"
+
+#include <cmath>
+#include <cstring>
+#include <string>
+
+using namespace LAMMPS_NS;
+using namespace MarshallLaw;
+
+static const char *HISTORY_ID = "PAIR_MARSHALL_HISTORY";
+static const char *PARAM_NAMES[] = {"E", "nu", "gamma", "e", "mu", "theta_crit", "eta_t", "eta_r"};
+
+PairMarshall::PairMarshall(LAMMPS *lmp) : Pair(lmp)
+{
+  single_enable = 1;
+  no_virial_fdotr_compute = 1;
+  centroidstressflag = CENTROID_NOTAVAIL;
+  finitecutflag = 1;
+  restartinfo = 0;    // re-issue pair_style/pair_coeff after read_restart; histories are restored
+  single_extra = 12;
+  svector = new double[single_extra];
+  param = nullptr;
+  typeset = nullptr;
+  mat = nullptr;
+  pp_param = nullptr;
+  maxrad = nullptr;
+  hist = nullptr;
+  stamp = 0;
+}
+
+PairMarshall::~PairMarshall()
+{
+  delete[] svector;
+  if (modify && modify->get_fix_by_id(HISTORY_ID)) modify->delete_fix(HISTORY_ID);
+  if (allocated) {
+    memory->destroy(setflag);
+    memory->destroy(cutsq);
+    memory->destroy(param);
+    memory->destroy(pp_param);
+    delete[] typeset;
+    delete[] maxrad;
+    for (int i = 0; i <= atom->ntypes; i++) delete[] mat[i];
+    delete[] mat;
+  }
+}
+
+void PairMarshall::allocate()
+{
+  allocated = 1;
+  const int n = atom->ntypes;
+  memory->create(setflag, n + 1, n + 1, "pair:setflag");
+  memory->create(cutsq, n + 1, n + 1, "pair:cutsq");
+  memory->create(param, n + 1, NPARAM, "pair:param");
+  memory->create(pp_param, (n + 1) * (n + 1), NPARAM, "pair:pp_param");
+  typeset = new int[n + 1];
+  maxrad = new double[n + 1];
+  mat = new Material *[n + 1];
+  for (int i = 0; i <= n; i++) {
+    mat[i] = new Material[n + 1];
+    typeset[i] = 0;
+    maxrad[i] = 0.0;
+    for (int j = 0; j <= n; j++) setflag[i][j] = 0;
+  }
+}
+
+void PairMarshall::settings(int narg, char ** /*arg*/)
+{
+  if (narg != 0) error->all(FLERR, "pair_style marshall takes no arguments; material goes into pair_coeff");
+}
+
+/* pair_coeff I J E value nu value gamma value e value mu value theta_crit value
+              [eta_t value] [eta_r value]                                         */
+void PairMarshall::coeff(int narg, char **arg)
+{
+  if (narg < 2) error->all(FLERR, "pair_coeff for marshall: need I J and keyword/value pairs");
+  if (!allocated) allocate();
+  int ilo, ihi, jlo, jhi;
+  utils::bounds(FLERR, arg[0], 1, atom->ntypes, ilo, ihi, error);
+  utils::bounds(FLERR, arg[1], 1, atom->ntypes, jlo, jhi, error);
+
+  double p[NPARAM];
+  int given[NPARAM] = {0};
+  p[P_ETA_T] = p[P_ETA_R] = 1.0;
+  given[P_ETA_T] = given[P_ETA_R] = 1;
+  for (int iarg = 2; iarg < narg; iarg += 2) {
+    int k = -1;
+    for (int q = 0; q < NPARAM; q++)
+      if (strcmp(arg[iarg], PARAM_NAMES[q]) == 0) k = q;
+    if (k < 0)
+      error->all(FLERR, "pair_coeff marshall: unknown keyword '{}'; allowed: E nu gamma e mu "
+                 "theta_crit eta_t eta_r", arg[iarg]);
+    if (iarg + 1 >= narg) error->all(FLERR, "pair_coeff marshall: keyword {} needs a value", arg[iarg]);
+    p[k] = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
+    given[k] = 1;
+  }
+  for (int q = 0; q < NPARAM; q++)
+    if (!given[q]) error->all(FLERR, "pair_coeff marshall: keyword {} is missing", PARAM_NAMES[q]);
+  if (!(p[P_E] > 0.0)) error->all(FLERR, "pair_coeff marshall: E = {} must be > 0 Pa", p[P_E]);
+  if (!(p[P_NU] > -1.0 && p[P_NU] < 0.5))
+    error->all(FLERR, "pair_coeff marshall: nu = {} must be in (-1, 0.5)", p[P_NU]);
+  if (!(p[P_GAMMA] >= 0.0)) error->all(FLERR, "pair_coeff marshall: gamma = {} must be >= 0 J/m^2", p[P_GAMMA]);
+  if (!(p[P_E_REST] > 0.0 && p[P_E_REST] <= 1.0))
+    error->all(FLERR, "pair_coeff marshall: e = {} must be in (0, 1]", p[P_E_REST]);
+  if (!(p[P_MU] >= 0.0)) error->all(FLERR, "pair_coeff marshall: mu = {} must be >= 0", p[P_MU]);
+  if (!(p[P_THETA] >= 0.0))
+    error->all(FLERR, "pair_coeff marshall: theta_crit = {} must be >= 0 rad", p[P_THETA]);
+  if (!(p[P_ETA_T] >= 0.0)) error->all(FLERR, "pair_coeff marshall: eta_t = {} must be >= 0", p[P_ETA_T]);
+  if (!(p[P_ETA_R] >= 0.0)) error->all(FLERR, "pair_coeff marshall: eta_r = {} must be >= 0", p[P_ETA_R]);
+
+  const int n = atom->ntypes;
+  int count = 0;
+  for (int i = ilo; i <= ihi; i++)
+    for (int j = MAX(jlo, i); j <= jhi; j++) {
+      if (i == j) {
+        for (int q = 0; q < NPARAM; q++) param[i][q] = p[q];
+        typeset[i] = 1;
+      }
+      for (int q = 0; q < NPARAM; q++) pp_param[i * (n + 1) + j][q] = p[q];
+      setflag[i][j] = 1;
+      count++;
+    }
+  if (count == 0) error->all(FLERR, "pair_coeff marshall: no type pair in {} {}", arg[0], arg[1]);
+}
+
+/* Effective material of two bodies (Eq. A2 and Marshall 2009):
+   E* = [(1-nu_i^2)/E_i + (1-nu_j^2)/E_j]^-1, G* = [(2-nu_i)/G_i + (2-nu_j)/G_j]^-1,
+   gamma = sqrt(gamma_i gamma_j) (work of adhesion 2 sqrt(gamma_i gamma_j)),
+   e, mu, theta_crit: geometric means, eta ratios: arithmetic means. */
+Material PairMarshall::mix(const double *pi, const double *pj) const
+{
+  Material m;
+  m.Estar = 1.0 / ((1.0 - pi[P_NU] * pi[P_NU]) / pi[P_E] + (1.0 - pj[P_NU] * pj[P_NU]) / pj[P_E]);
+  const double Gi = pi[P_E] / (2.0 * (1.0 + pi[P_NU])), Gj = pj[P_E] / (2.0 * (1.0 + pj[P_NU]));
+  m.Gstar = 1.0 / ((2.0 - pi[P_NU]) / Gi + (2.0 - pj[P_NU]) / Gj);
+  m.gamma = std::sqrt(pi[P_GAMMA] * pj[P_GAMMA]);
+  m.alpha = alpha_from_restitution(std::sqrt(pi[P_E_REST] * pj[P_E_REST]));
+  m.mu = std::sqrt(pi[P_MU] * pj[P_MU]);
+  m.theta_crit = std::sqrt(pi[P_THETA] * pj[P_THETA]);
+  m.ratio_t = 0.5 * (pi[P_ETA_T] + pj[P_ETA_T]);
+  m.ratio_r = 0.5 * (pi[P_ETA_R] + pj[P_ETA_R]);
+  return m;
+}
+
+Material PairMarshall::wall_material(int itype, const double *wall) const
+{
+  return mix(param[itype], wall);
+}
+
+void PairMarshall::init_style()
+{
+  if (comm->nprocs > 1)
+    error->all(FLERR, "pair marshall runs on one MPI rank only ({} ranks given): its contact "
+               "histories do not migrate between ranks", comm->nprocs);
+  if (!atom->radius_flag || !atom->rmass_flag || !atom->omega_flag || !atom->torque_flag)
+    error->all(FLERR, "pair marshall requires atom_style sphere (radius, rmass, omega, torque)");
+  const bool periodic = domain->xperiodic || domain->yperiodic || domain->zperiodic;
+  if (periodic && !force->newton_pair)
+    error->all(FLERR, "pair marshall with periodic boundaries requires newton_pair on");
+  if (periodic && atom->map_style == Atom::MAP_NONE)
+    error->all(FLERR, "pair marshall with periodic boundaries requires atom_modify map array");
+  if (periodic && !comm->ghost_velocity)
+    error->all(FLERR, "pair marshall with periodic boundaries requires comm_modify vel yes");
+
+  neighbor->add_request(this, NeighConst::REQ_SIZE);
+
+  auto f = modify->get_fix_by_id(HISTORY_ID);
+  if (!f) f = modify->add_fix(std::string(HISTORY_ID) + " all MARSHALL/HISTORY");
+  hist = dynamic_cast<FixMarshallHistory *>(f);
+  if (!hist) error->all(FLERR, "pair marshall: fix ID {} is taken by another fix", HISTORY_ID);
+
+  // largest radius per type, for the cutoff and the pull-off check
+  const int n = atom->ntypes;
+  double *local = new double[n + 1];
+  for (int i = 0; i <= n; i++) local[i] = 0.0;
+  for (int i = 0; i < atom->nlocal; i++)
+    local[atom->type[i]] = MAX(local[atom->type[i]], atom->radius[i]);
+  MPI_Allreduce(local, maxrad, n + 1, MPI_DOUBLE, MPI_MAX, world);
+  delete[] local;
+}
+
+double PairMarshall::init_one(int i, int j)
+{
+  const int n = atom->ntypes;
+  if (setflag[i][j])
+    mat[i][j] = mix(pp_param[i * (n + 1) + j], pp_param[i * (n + 1) + j]);
+  else if (typeset[i] && typeset[j])
+    mat[i][j] = mix(param[i], param[j]);
+  else
+    error->all(FLERR, "pair marshall: coefficients of type pair {} {} are not set (pair_coeff {} {} "
+               "or both pair_coeff I I)", i, j, i, j);
+  mat[j][i] = mat[i][j];
+
+  // pull-off distance of the largest contact of this type pair must stay inside the skin
+  double cut = maxrad[i] + maxrad[j];
+  if (maxrad[i] > 0.0 && maxrad[j] > 0.0) {
+    const double R = maxrad[i] * maxrad[j] / (maxrad[i] + maxrad[j]);
+    const Scales sc = jkr_scales(mat[i][j], R);
+    if (sc.dC >= neighbor->skin)
+      error->all(FLERR, "pair marshall: neighbor skin {} m is not above the pull-off distance "
+                 "delta_C = {} m of types {} {}: a contact in tension could leave the neighbor "
+                 "list; set neighbor skin > {}", neighbor->skin, sc.dC, i, j, sc.dC);
+    cut += sc.dC;
+  }
+  return cut;
+}
+
+void PairMarshall::compute(int eflag, int vflag)
+{
+  ev_init(eflag, vflag);
+  stamp++;
+  const bool update_history = !update->setupflag;
+  const double dt = update->dt;
+
+  double **x = atom->x, **v = atom->v, **f = atom->f;
+  double **omega = atom->omega, **torque = atom->torque;
+  const double *radius = atom->radius, *rmass = atom->rmass;
+  const int *type = atom->type;
+  const tagint *tag = atom->tag;
+  const int nlocal = atom->nlocal;
+  const int newton_pair = force->newton_pair;
+
+  const int inum = list->inum;
+  const int *ilist = list->ilist, *numneigh = list->numneigh;
+  int **firstneigh = list->firstneigh;
+
+  for (int ii = 0; ii < inum; ii++) {
+    const int i = ilist[ii];
+    const int *jlist = firstneigh[i];
+    const int jnum = numneigh[i];
+    for (int jj = 0; jj < jnum; jj++) {
+      const int j = jlist[jj] & NEIGHMASK;
+      // a = the atom with the lower ID: the contact is stored on it, n points from b to a
+      const int a = tag[i] < tag[j] ? i : j, b = a == i ? j : i;
+      const double del[3] = {x[a][0] - x[b][0], x[a][1] - x[b][1], x[a][2] - x[b][2]};
+      const double rsq = dot(del, del);
+      const double radsum = radius[a] + radius[b];
+      const int owner = a < nlocal ? a : atom->map(tag[a]);
+      int k = hist->index(owner, tag[b]);
+      if (k < 0) {
+        if (rsq > radsum * radsum) continue;    // creation at first geometric touch
+        k = hist->create(owner, tag[b], stamp);
+        double *h = hist->history(owner, k);
+        const double R = radius[a] * radius[b] / radsum;
+        const Scales sc = jkr_scales(mat[type[a]][type[b]], R);
+        h[H_FC] = sc.FC;
+        h[H_A0] = sc.a0;
+        h[H_DC] = sc.dC;
+      }
+      double *h = hist->history(owner, k);
+      const double r = std::sqrt(rsq);
+      const double rinv = 1.0 / r;
+      const double nvec[3] = {del[0] * rinv, del[1] * rinv, del[2] * rinv};
+      const double delta = radsum - r;
+      const double R = radius[a] * radius[b] / radsum;
+      const double M = rmass[a] * rmass[b] / (rmass[a] + rmass[b]);
+      const double vrel[3] = {v[a][0] - v[b][0], v[a][1] - v[b][1], v[a][2] - v[b][2]};
+      const Scales sc = {h[H_FC], h[H_A0], h[H_DC]};
+      double fa[3], ta[3], tb[3];
+      if (!contact(mat[type[a]][type[b]], sc, nvec, delta, R, M, vrel, radius[a] - 0.5 * delta,
+                   radius[b] - 0.5 * delta, omega[a], omega[b], dt, update_history, h, fa, ta, tb))
+        continue;    // released: not stamped, purged below
+      hist->stamp[owner][k] = stamp;
+      f[a][0] += fa[0];
+      f[a][1] += fa[1];
+      f[a][2] += fa[2];
+      torque[a][0] += ta[0];
+      torque[a][1] += ta[1];
+      torque[a][2] += ta[2];
+      if (newton_pair || b < nlocal) {
+        f[b][0] -= fa[0];
+        f[b][1] -= fa[1];
+        f[b][2] -= fa[2];
+        torque[b][0] += tb[0];
+        torque[b][1] += tb[1];
+        torque[b][2] += tb[2];
+      }
+      if (evflag) ev_tally_xyz(a, b, nlocal, newton_pair, 0.0, 0.0, fa[0], fa[1], fa[2], del[0], del[1], del[2]);
+    }
+  }
+  hist->purge(nlocal, stamp);
+}
+
+/* for compute pair/local: the forces of the last force evaluation (no recomputation);
+   fforce * r = normal force on i, repulsive > 0; svector as pair granular's:
+   0-2 tangential force on i, 3 |F_t|, 4-6 rolling force, 7 |F_r|, 8 twisting moment,
+   9-11 x_i - x_j */
+double PairMarshall::single(int i, int j, int /*itype*/, int /*jtype*/, double rsq, double /*fc*/,
+                            double /*flj*/, double &fforce)
+{
+  for (int q = 0; q < single_extra; q++) svector[q] = 0.0;
+  fforce = 0.0;
+  const tagint *tag = atom->tag;
+  const int a = tag[i] < tag[j] ? i : j, b = a == i ? j : i;
+  const int owner = a < atom->nlocal ? a : atom->map(tag[a]);
+  if (owner < 0 || !hist) return 0.0;
+  const int k = hist->index(owner, tag[b]);
+  double **x = atom->x;
+  for (int q = 0; q < 3; q++) svector[9 + q] = x[i][q] - x[j][q];
+  if (k < 0) return 0.0;
+  const double *h = hist->history(owner, k);
+  const double sgn = a == i ? 1.0 : -1.0;    // stored on a: Newton's third law for b
+  fforce = h[H_FN] / std::sqrt(rsq);
+  for (int q = 0; q < 3; q++) {
+    svector[q] = sgn * h[H_FT + q];
+    svector[4 + q] = h[H_FR + q];    // rolling force and twist: same for both atoms
+  }
+  svector[3] = std::sqrt(dot(h + H_FT, h + H_FT));
+  svector[7] = std::sqrt(dot(h + H_FR, h + H_FR));
+  svector[8] = h[H_MQ];
+  return 0.0;
+}
+
+int PairMarshall::ncontacts()
+{
+  return hist ? hist->ncontacts(atom->nlocal) : 0;
+}
+
+double PairMarshall::memory_usage()
+{
+  return 0.0;
+}
