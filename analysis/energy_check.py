@@ -67,7 +67,7 @@ def check(kappa_p=1.0, tmax=2e-5, every=200, bem_every=40, run_dir=None):
     with tempfile.TemporaryDirectory() as d:
         run = Path(run_dir or d) / "energy"
         run_deck(INPUTS_DIR / "impact.lmp",
-                 {"charged": 1, "kappa_p": kappa_p, "tmax": tmax, "gap0": 1e-7, "gamma": 0.0, "eta_pp": 0.0,
+                 {"charged": 1, "kappa_p": kappa_p, "tmax": tmax, "gap0": 1e-7, "gamma": 0.0, "e_rest": 1.0, "eta_pp": 0.0,
                   "eta_pw": 0.0, "muF": 0.0, "theta_crit": 0.0, "dump_every": every, "thermo_every": every,
                   "bem_every": bem_every, "settle_window": 0}, run, progress=False)
         text = (run / "atoms.dump").read_text()

@@ -3,7 +3,7 @@
 The C++ sources in ``lammps_plugin/contact/`` (``pair_style marshall``,
 ``fix wall/marshall``) are compiled against the PyPI wheel's own headers
 (``site-packages/lammps/include/lammps``) and MPICH's ``mpi.h`` (``<venv>/include``)
-with ``g++ -O2 -shared -fPIC -std=c++17 -DLAMMPS_SMALLBIG``.  The shared object is
+with ``g++ -O3 -shared -fPIC -std=c++17 -DLAMMPS_SMALLBIG``.  The shared object is
 cached under ``<venv>/share/marshall_plugin/<hash>/`` where the hash covers the sources,
 the compiler command and the LAMMPS version, so it is rebuilt only when one of them changes.
 Building takes ~5 s once; :func:`plugin_path` returns the cached file otherwise.
@@ -19,7 +19,7 @@ import tempfile
 from pathlib import Path
 
 SOURCE_DIR = Path(__file__).resolve().parent / "contact"
-FLAGS = ["-O2", "-shared", "-fPIC", "-std=c++17", "-DLAMMPS_SMALLBIG", "-DNDEBUG"]
+FLAGS = ["-O3", "-shared", "-fPIC", "-std=c++17", "-DLAMMPS_SMALLBIG", "-DNDEBUG"]
 #: the plugin's styles (what ``plugin load`` registers)
 STYLES = (("pair", "marshall"), ("fix", "wall/marshall"), ("fix", "MARSHALL/HISTORY"))
 

@@ -37,7 +37,7 @@ RANGES = {
     "rho": (lambda x: x > 0, "> 0 kg/m^3"),
     "E": (lambda x: x > 0, "> 0 Pa"),
     "nu": (lambda x: -1 < x < 0.5, "in (-1, 0.5)"),
-    "e_rest": (lambda x: 0 < x < 1, "in (0, 1)"),
+    "e_rest": (lambda x: 0 < x <= 1, "in (0, 1] (1 = no normal damping)"),
     "muF": (lambda x: x >= 0, ">= 0"),
     "gamma": (lambda x: x >= 0, ">= 0 J/m^2"),
     "dtC": (lambda x: x > 0, "> 0 s"),

@@ -1,7 +1,8 @@
 """LAMMPS's contact model against theory: restitution e(v) and sticking velocity.
 
-Collisions run through the real deck ``inputs/collision.lmp`` (LAMMPS's jkr +
-damping velocity, the model of every scene).  References:
+Collisions run through the real deck ``inputs/collision.lmp`` with ``contact lammps``
+(LAMMPS's own jkr + damping velocity, kept for comparison with the plugin; the plugin's
+own checks are in test_contact_marshall.py).  References:
 * elastic JKR (no damping): energy balance gives ``e = sqrt(1 - (v_s/v)^2)`` with
   ``1/2 M v_s^2 = W_sep`` (``W_sep`` = 0.462 F_C delta_C for LAMMPS's release point);
 * damped: the same model integrated by our ODE (:mod:`lammps_plugin.collision`);
@@ -16,7 +17,8 @@ from lammps_plugin import calibration, collision, jkr
 
 def lammps_collision(tmp_path, v, target="pair", **extra):
     """Run one collision; return (e, separated) (see calibration.lammps_collision)."""
-    return calibration.lammps_collision(v, target, tmp_path / f"{target}-{v:.6g}-{len(extra)}", **extra)
+    return calibration.lammps_collision(v, target, tmp_path / f"{target}-{v:.6g}-{len(extra)}",
+                                        **{"contact": "lammps", **extra})
 
 
 def lammps_restitution(tmp_path, v, target="pair", **extra):

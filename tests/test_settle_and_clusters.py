@@ -47,20 +47,26 @@ def test_fragmentation_ratio_limits():
         clusters.fragmentation_ratio(51, 50)
 
 
+@pytest.mark.parametrize("contact", ["marshall", "lammps"])
 @pytest.mark.parametrize("frac, bonded", [(0.9, True), (1.1, False)])
-def test_bond_rule_matches_lammps_at_the_pull_off_distance(tmp_path, frac, bonded):
+def test_bond_rule_matches_lammps_at_the_pull_off_distance(tmp_path, frac, bonded, contact):
     """Three spheres in LAMMPS (Table I, the deck's contact model): 1-2 touched and then pulled
-    to a surface separation of `frac` times LAMMPS's pull-off distance delta_C/9^(1/3); 3 far away.
-    Read back from the per-contact dump, the bond rule gives 2 clusters just inside the pull-off
-    distance (the contact survives) and 3 just outside; geometry alone (d > 2 r_pc) would say 3 in
-    both cases, and Marshall's rule (release at -delta_C) would say 2 in both."""
+    to a surface separation of `frac` times the model's pull-off distance (Marshall: delta_C;
+    LAMMPS's jkr: delta_C/9^(1/3)); 3 far away.  Read back from the per-contact dump, the bond
+    rule gives 2 clusters just inside the pull-off distance (the contact survives) and 3 just
+    outside; geometry alone (d > 2 r_pc) would say 3 in both cases."""
     from lammps_plugin import new_lammps
     from lammps_plugin.jkr import LAMMPS_RELEASE_FRACTION, effective_modulus, jkr_scales
     from lammps_plugin.runner import INPUTS_DIR
 
     L = new_lammps()
+    if contact == "marshall":
+        from lammps_plugin import contact_plugin
+
+        contact_plugin.load(L)
     try:
-        for cmd in [f"variable inputs index {INPUTS_DIR}", f"include {INPUTS_DIR}/table1.lmp",
+        for cmd in [f"variable inputs index {INPUTS_DIR}", f"variable contact index {contact}",
+                    f"include {INPUTS_DIR}/table1.lmp",
                     "units si", "atom_style sphere", "boundary m m m",
                     "region box block -1e-4 1e-4 -1e-4 1e-4 -1e-4 1e-4 units box", "create_box 1 box",
                     "create_atoms 1 single -10.29e-6 0 0 units box", "create_atoms 1 single 10.29e-6 0 0 units box",
@@ -70,7 +76,8 @@ def test_bond_rule_matches_lammps_at_the_pull_off_distance(tmp_path, frac, bonde
             L.command(cmd)
         rpc = float(L.extract_variable("rpc"))
         E, nu, gamma = (float(L.extract_variable(k)) for k in ("E", "nu", "gamma"))
-        pull_off = LAMMPS_RELEASE_FRACTION * jkr_scales(rpc / 2, effective_modulus(E, nu), gamma)[2]
+        fraction = 1.0 if contact == "marshall" else LAMMPS_RELEASE_FRACTION
+        pull_off = fraction * jkr_scales(rpc / 2, effective_modulus(E, nu), gamma)[2]
         sep = frac * pull_off
         for cmd in [f"set atom 1 x {-(rpc + sep / 2)}", f"set atom 2 x {rpc + sep / 2}",
                     "velocity all set 0 0 0 units box",

@@ -75,7 +75,9 @@ inline double s_from_dhat(double dhat, double s)
     if (step < -2.0 * s) step = -2.0 * s;    // f' tiny just above S_MIN: bounded jump up
     s -= step;
     if (s < S_MIN) return S_MIN;
-    if (std::fabs(step) < 1e-13 * s) break;
+    // quadratic convergence: after a step of 1e-9 s the error is ~1e-18 s (near the
+    // release point, where f' -> 0 and convergence is linear, ~1e-9 s: F to 1e-8 F_C)
+    if (std::fabs(step) < 1e-9 * s) break;
   }
   return s;
 }
@@ -110,6 +112,11 @@ inline double restitution_of_alpha(double alpha)
 
 inline double alpha_from_restitution(double e)
 {
+  // one bisection (~0.1 s) per distinct e per process
+  static double cache_e[16], cache_alpha[16];
+  static int ncache = 0;
+  for (int k = 0; k < ncache; k++)
+    if (cache_e[k] == e) return cache_alpha[k];
   if (e >= 1.0) return 0.0;
   double lo = 0.0, hi = 1.0;
   while (restitution_of_alpha(hi) > e) hi *= 2.0;
@@ -117,7 +124,12 @@ inline double alpha_from_restitution(double e)
     const double mid = 0.5 * (lo + hi);
     if (restitution_of_alpha(mid) > e) lo = mid; else hi = mid;
   }
-  return 0.5 * (lo + hi);
+  const double alpha = 0.5 * (lo + hi);
+  if (ncache < 16) {
+    cache_e[ncache] = e;
+    cache_alpha[ncache++] = alpha;
+  }
+  return alpha;
 }
 
 inline void cross(const double *a, const double *b, double *c)
@@ -189,9 +201,9 @@ inline bool contact(const Material &m, const Scales &sc, const double *n, double
   double Ft[3];
   for (int k = 0; k < 3; ++k) Ft[k] = -kT * xit[k] - etaT * vt[k];
   const double Fscrit = m.mu * std::fabs(Fne + 2.0 * sc.FC);
-  double mag = std::sqrt(dot(Ft, Ft));
-  if (mag > Fscrit) {
-    const double f = mag > 0.0 ? Fscrit / mag : 0.0;
+  const double ft2 = dot(Ft, Ft);
+  if (ft2 > Fscrit * Fscrit) {
+    const double f = Fscrit / std::sqrt(ft2);
     for (int k = 0; k < 3; ++k) {
       Ft[k] *= f;
       if (update) xit[k] = kT > 0.0 ? -(Ft[k] + etaT * vt[k]) / kT : 0.0;
@@ -214,9 +226,9 @@ inline bool contact(const Material &m, const Scales &sc, const double *n, double
   double Fr[3];
   for (int k = 0; k < 3; ++k) Fr[k] = -kRf * xir[k] - etaR * vl[k];
   const double Frcrit = kR * m.theta_crit;    // = k_R xi_crit / R
-  mag = std::sqrt(dot(Fr, Fr));
-  if (mag > Frcrit) {
-    const double f = mag > 0.0 ? Frcrit / mag : 0.0;
+  const double fr2 = dot(Fr, Fr);
+  if (fr2 > Frcrit * Frcrit) {
+    const double f = Frcrit / std::sqrt(fr2);
     for (int k = 0; k < 3; ++k) {
       Fr[k] *= f;
       if (update) xir[k] = kRf > 0.0 ? -(Fr[k] + etaR * vl[k]) / kRf : 0.0;

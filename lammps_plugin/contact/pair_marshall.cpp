@@ -50,6 +50,7 @@ PairMarshall::~PairMarshall()
   if (allocated) {
     memory->destroy(setflag);
     memory->destroy(cutsq);
+    memory->destroy(dcmax);
     memory->destroy(param);
     memory->destroy(pp_param);
     delete[] typeset;
@@ -65,6 +66,7 @@ void PairMarshall::allocate()
   const int n = atom->ntypes;
   memory->create(setflag, n + 1, n + 1, "pair:setflag");
   memory->create(cutsq, n + 1, n + 1, "pair:cutsq");
+  memory->create(dcmax, n + 1, n + 1, "pair:dcmax");
   memory->create(param, n + 1, NPARAM, "pair:param");
   memory->create(pp_param, (n + 1) * (n + 1), NPARAM, "pair:pp_param");
   typeset = new int[n + 1];
@@ -207,9 +209,11 @@ double PairMarshall::init_one(int i, int j)
 
   // pull-off distance of the largest contact of this type pair must stay inside the skin
   double cut = maxrad[i] + maxrad[j];
+  dcmax[i][j] = dcmax[j][i] = 0.0;
   if (maxrad[i] > 0.0 && maxrad[j] > 0.0) {
     const double R = maxrad[i] * maxrad[j] / (maxrad[i] + maxrad[j]);
     const Scales sc = jkr_scales(mat[i][j], R);
+    dcmax[i][j] = dcmax[j][i] = sc.dC;
     if (sc.dC >= neighbor->skin)
       error->all(FLERR, "pair marshall: neighbor skin {} m is not above the pull-off distance "
                  "delta_C = {} m of types {} {}: a contact in tension could leave the neighbor "
@@ -249,14 +253,18 @@ void PairMarshall::compute(int eflag, int vflag)
       const double del[3] = {x[a][0] - x[b][0], x[a][1] - x[b][1], x[a][2] - x[b][2]};
       const double rsq = dot(del, del);
       const double radsum = radius[a] + radius[b];
+      const int ita = type[a], itb = type[b];
+      const bool touching = rsq <= radsum * radsum;
+      // beyond the largest pull-off distance of this type pair no contact can survive
+      if (!touching && rsq >= (radsum + dcmax[ita][itb]) * (radsum + dcmax[ita][itb])) continue;
       const int owner = a < nlocal ? a : atom->map(tag[a]);
       int k = hist->index(owner, tag[b]);
       if (k < 0) {
-        if (rsq > radsum * radsum) continue;    // creation at first geometric touch
+        if (!touching) continue;    // creation at first geometric touch
         k = hist->create(owner, tag[b], stamp);
         double *h = hist->history(owner, k);
         const double R = radius[a] * radius[b] / radsum;
-        const Scales sc = jkr_scales(mat[type[a]][type[b]], R);
+        const Scales sc = jkr_scales(mat[ita][itb], R);
         h[H_FC] = sc.FC;
         h[H_A0] = sc.a0;
         h[H_DC] = sc.dC;
@@ -271,7 +279,7 @@ void PairMarshall::compute(int eflag, int vflag)
       const double vrel[3] = {v[a][0] - v[b][0], v[a][1] - v[b][1], v[a][2] - v[b][2]};
       const Scales sc = {h[H_FC], h[H_A0], h[H_DC]};
       double fa[3], ta[3], tb[3];
-      if (!contact(mat[type[a]][type[b]], sc, nvec, delta, R, M, vrel, radius[a] - 0.5 * delta,
+      if (!contact(mat[ita][itb], sc, nvec, delta, R, M, vrel, radius[a] - 0.5 * delta,
                    radius[b] - 0.5 * delta, omega[a], omega[b], dt, update_history, h, fa, ta, tb))
         continue;    // released: not stamped, purged below
       hist->stamp[owner][k] = stamp;

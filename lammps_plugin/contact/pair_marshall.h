@@ -45,6 +45,7 @@ class PairMarshall : public Pair {
   MarshallLaw::Material **mat;       // per type pair
   double **pp_param;                 // explicit I J coefficients, NPARAM per pair, as pairs
   double *maxrad;                    // largest radius per type [m]
+  double **dcmax;                    // largest pull-off distance delta_C per type pair [m]
   class FixMarshallHistory *hist;
   int stamp;
 
