@@ -49,9 +49,27 @@ def test_shipped_agglomerate_structure(path):
 
 
 def test_packing_is_reproducible(tmp_path):
-    """Re-running the deck with seed 1 reproduces the shipped file (LAMMPS is deterministic on 1 rank)."""
+    """Re-running the deck with seed 1 reproduces the shipped file (LAMMPS is deterministic on 1 rank).
+    The shipped packings were made with `contact lammps`; they are kept (see README, Agglomerates):
+    at rest they are equilibria of the plugin's model too (test_contact_marshall)."""
     out = tmp_path / "agg1.data"
-    res = run_deck(INPUTS_DIR / "agglomerate.lmp", {"seed": 1, "out": out}, tmp_path / "run", progress=False)
+    res = run_deck(INPUTS_DIR / "agglomerate.lmp", {"seed": 1, "out": out, "contact": "lammps"}, tmp_path / "run",
+                   progress=False)
     assert res.summary["steps"] < 2_000_000  # the relaxation stopped on the kinetic-energy criterion
     new, ref = A.read_data(out), A.read_data(INPUTS_DIR / "agglomerates" / "agglomerate_seed1.data")
     np.testing.assert_allclose(new.positions, ref.positions, rtol=0, atol=1e-15)
+
+
+def test_packing_with_the_marshall_model_has_the_papers_structure(tmp_path):
+    """Seed 1 packed with the plugin (the paper's contact model): one connected agglomerate with
+    the paper's R_g/r_pc = 3.64 and D_f = 2.82 within the seed-to-seed scatter (as above)."""
+    out = tmp_path / "agg1m.data"
+    run_deck(INPUTS_DIR / "agglomerate.lmp", {"seed": 1, "out": out, "contact": "marshall"}, tmp_path / "run",
+             progress=False)
+    d = A.read_data(out)
+    s = A.stats(d.positions, d.radii)
+    assert s.rg_over_rpc == pytest.approx(3.64, rel=0.05)
+    assert s.fractal_dimension == pytest.approx(2.82, abs=0.15)
+    pairs = A.contact_pairs(d.positions, d.radii)
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(50, 50))
+    assert connected_components(g, directed=False)[0] == 1
