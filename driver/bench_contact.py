@@ -9,7 +9,8 @@ gap0 1 um) through its contact-rich phase (the first `--tmax` seconds: the impac
 fragmentation).  Printed per model: median wall time per step of the whole run and of the
 LAMMPS loop, and LAMMPS's own timing breakdown (Pair, Modify = wall + nve/sphere, Other)
 from one run with a single `run` command (no progress chunks).  Also a Coulomb-mode
-(kappa_p = kappa_0) impact of the same window against the neutral one, per step.
+(kappa_p = kappa_0 = 1) impact of the same window against the neutral one, per step, with the
+deck's bem_every = 40 (the paper's dt_E = 40 dt_C).
 
 `--full` adds the whole-length runs (one each): neutral 0.085 s with settle_window 0, and
 kappa_p = 10 0.085 s (392 patches, bem_every 20, bem_adapt 3e-3), each with both models.
@@ -67,8 +68,7 @@ def main(argv=None):
         for rep in range(args.repeats + 1):  # round 0 warms caches (plugin build, numba), discarded
             for m in MODELS:
                 r = run_deck(deck, {**base, "contact": m}, d / f"{m}-{rep}", progress=False)
-                c = run_deck(deck, {**base, **coul, "contact": m, "bem_every": 20}, d / f"c{m}-{rep}",
-                             progress=False)
+                c = run_deck(deck, {**base, **coul, "contact": m}, d / f"c{m}-{rep}", progress=False)
                 if rep:
                     walls[m].append(r.summary["wall_time_s"] / r.summary["steps"])
                     coulomb[m].append(c.summary["wall_time_s"] / c.summary["steps"])

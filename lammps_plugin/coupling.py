@@ -39,6 +39,7 @@ the driver raises the error -- never NaN forces.
 """
 from __future__ import annotations
 
+import ctypes
 import math
 import time
 from functools import cached_property
@@ -89,6 +90,61 @@ def coulomb_forces(x, q, kappa_0):
         f[i, 2] = fz
         e[i] = 0.5 * ei
     return f, e.sum()
+
+
+@njit(cache=True)
+def coulomb_update(x, tag, order, ids, q, kappa_0, min_distance, pos, f):
+    """The whole Coulomb-mode callback in one call: gather positions by id, pairwise Coulomb
+    forces (as :func:`coulomb_forces`, each pair once), write them into LAMMPS's array ``f``.
+
+    Returns (status, i, j, d, U_inter): status 0 = done; -2 = LAMMPS reordered its atoms (the
+    caller rebuilds ``order``); -3 = the closest pair (i, j) at distance d [m] is nearer than
+    ``min_distance`` (patch shells intersect); -4 = a non-finite force (nothing written)."""
+    n = ids.shape[0]
+    for k in range(n):
+        o = order[k]
+        if tag[o] != ids[k]:
+            return -2, -1, -1, 0.0, 0.0
+        pos[k, 0] = x[o, 0]
+        pos[k, 1] = x[o, 1]
+        pos[k, 2] = x[o, 2]
+    c = 1.0 / (4.0 * math.pi * EPS0 * kappa_0)
+    frc = np.zeros((n, 3))
+    energy = 0.0
+    best = np.inf
+    bi = bj = -1
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx = pos[i, 0] - pos[j, 0]
+            dy = pos[i, 1] - pos[j, 1]
+            dz = pos[i, 2] - pos[j, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            r = math.sqrt(r2)
+            if r < best:
+                best, bi, bj = r, i, j
+            qq = c * q[i] * q[j]
+            s = qq / (r2 * r)
+            frc[i, 0] += s * dx
+            frc[i, 1] += s * dy
+            frc[i, 2] += s * dz
+            frc[j, 0] -= s * dx
+            frc[j, 1] -= s * dy
+            frc[j, 2] -= s * dz
+            energy += qq / r
+    if best < min_distance:
+        return -3, bi, bj, best, 0.0
+    if not math.isfinite(energy):
+        return -4, -1, -1, best, energy
+    for k in range(n):
+        for a in range(3):
+            if not math.isfinite(frc[k, a]):
+                return -4, -1, -1, best, energy
+    for k in range(n):
+        o = order[k]
+        f[o, 0] = frc[k, 0]
+        f[o, 1] = frc[k, 1]
+        f[o, 2] = frc[k, 2]
+    return 0, bi, bj, best, energy
 
 
 @njit(cache=True)
@@ -202,6 +258,71 @@ class Coupling:
     _rotations: np.ndarray | None = None       # their best-fit rotations at the last check
     n_skipped: int = 0
     report_stats: bool = False
+    _view_key: tuple = ()
+    _views: tuple = ()
+
+    def _intersection(self, ntimestep, i, j, d):
+        raise PatchIntersectionError(
+            f"step {ntimestep}: patch shells of atoms {self.ids[i]} and {self.ids[j]} intersect "
+            f"(centre distance {d:.6g} m < 2 rp = {2 * self.settings.rp:.6g} m; contact overlap exceeds "
+            f"2 dbl: the double-shell model needs a thicker buffer or a smaller impact velocity)")
+
+    def _fail(self, exc, f):
+        # ctypes would swallow the exception: record it, halt LAMMPS, re-raise later
+        self.error = exc
+        f[:] = 0.0
+        try:
+            self.lmp.set_internal_variable("bem_error", 1.0)
+        except Exception:
+            pass
+
+    def _coulomb_call(self, ntimestep, nlocal, tag, x, f):
+        """Coulomb mode without the adaptive rule: one numba call does the whole update."""
+        t0 = time.perf_counter()
+        try:
+            if nlocal != len(self.ids):
+                raise RuntimeError(f"step {ntimestep}: {nlocal} local atoms, {len(self.ids)} attached "
+                                   "(atoms lost, or LAMMPS on several ranks)")
+            args = (self.charges, self.settings.kappa_0, 2.0 * self.settings.rp, self._pos, f)
+            status, i, j, d, energy = coulomb_update(x, tag, self._order, self.ids, *args)
+            if status == -2:                               # LAMMPS reordered its atoms
+                self._order = np.ascontiguousarray(np.argsort(np.asarray(tag[:nlocal])), dtype=np.int64)
+                status, i, j, d, energy = coulomb_update(x, tag, self._order, self.ids, *args)
+                if status == -2:
+                    raise RuntimeError(f"step {ntimestep}: the local atoms are not the attached ones "
+                                       "(the BEM coupling needs every atom on one rank)")
+            if status == -3:
+                self._intersection(ntimestep, i, j, d)
+            if status == -4:
+                raise FloatingPointError(f"step {ntimestep}: non-finite electrostatic forces")
+            self.last_energy = energy
+            self.lmp.lib.lammps_fix_external_set_energy_global(self.lmp.lmp, self._fix_id_c, energy)
+            self.n_updates += 1
+        except Exception as exc:
+            self._fail(exc, f)
+        finally:
+            self.bem_time_s += time.perf_counter() - t0
+
+    def raw_callback(self, caller, ntimestep, nlocal, tag_p, x_p, f_p):
+        """What LAMMPS calls (through ctypes, with raw pointers): numpy views of ``tag``, ``x``
+        and the fix's force array are cached and rebuilt only when LAMMPS reallocates them
+        (the lammps module's own wrapper builds three new views on every call: ~25 us)."""
+        xa = ctypes.c_void_p.from_address(x_p).value
+        fa = ctypes.c_void_p.from_address(f_p).value
+        key = (nlocal, tag_p, xa, fa)
+        if key != self._view_key:
+            tagtype = self.lmp.c_tagint
+            self._views = (np.ctypeslib.as_array((tagtype * nlocal).from_address(tag_p)),
+                           np.ctypeslib.as_array((ctypes.c_double * (3 * nlocal)).from_address(xa)).reshape(nlocal, 3),
+                           np.ctypeslib.as_array((ctypes.c_double * (3 * nlocal)).from_address(fa)).reshape(nlocal, 3))
+            self._view_key = key
+        tag, x, f = self._views
+        if self.error is not None:
+            f[:] = 0.0
+        elif self.mode == "coulomb" and self.settings.adapt == 0.0:
+            self._coulomb_call(ntimestep, nlocal, tag, x, f)
+        else:
+            self(caller, ntimestep, nlocal, tag, x, f)
 
     def __call__(self, caller, ntimestep, nlocal, tag, x, f):
         # Runs every bem_every steps (1.7 M times in a full impact): one numba call gathers
@@ -224,10 +345,7 @@ class Coupling:
                                        "(the BEM coupling needs every atom on one rank)")
             order = self._order
             if d < 2.0 * self.settings.rp:
-                raise PatchIntersectionError(
-                    f"step {ntimestep}: patch shells of atoms {self.ids[i]} and {self.ids[j]} intersect "
-                    f"(centre distance {d:.6g} m < 2 rp = {2 * self.settings.rp:.6g} m; contact overlap exceeds "
-                    f"2 dbl: the double-shell model needs a thicker buffer or a smaller impact velocity)")
+                self._intersection(ntimestep, i, j, d)
             adapt = self.settings.adapt
             if adapt > 0.0 and self.last_forces is not None and nlocal > 1:
                 m = update_rule.hold(pos, self.last_positions, self.last_forces, self._radii,
@@ -257,13 +375,8 @@ class Coupling:
                 self.lmp.set_internal_variable("bem_iter", float(self.iterations[-1]))
                 self.lmp.set_internal_variable("bem_res", float(self.residuals[-1]))
                 self.lmp.set_internal_variable("bem_sec", time.perf_counter() - t0)
-        except Exception as exc:  # ctypes would swallow it: record, halt LAMMPS, re-raise later
-            self.error = exc
-            f[:] = 0.0
-            try:
-                self.lmp.set_internal_variable("bem_error", 1.0)
-            except Exception:
-                pass
+        except Exception as exc:
+            self._fail(exc, f)
         finally:
             self.bem_time_s += time.perf_counter() - t0
 
@@ -364,5 +477,27 @@ def attach(lmp, fix_id: str = "bem", settings: BEMSettings | None = None) -> Cou
         coupling.solver = bem.Solver(radii, q_sorted, settings.kappa_p, settings.kappa_0,
                                      n_patches=settings.n_patches, tol=settings.tol)
     coupling.report_stats = all(lmp.has_id("variable", v) for v in ("bem_iter", "bem_res", "bem_sec"))
-    lmp.set_fix_external_callback(fix_id, coupling, lmp)
+    register_raw_callback(lmp, fix_id, coupling)
     return coupling
+
+
+#: fix external's callback, with raw pointers (converted to Python ints by ctypes, cheaply)
+RAW_CALLBACK = ctypes.CFUNCTYPE(None, ctypes.py_object, ctypes.c_int64, ctypes.c_int, ctypes.c_void_p,
+                                ctypes.c_void_p, ctypes.c_void_p)
+
+
+def register_raw_callback(lmp, fix_id: str, coupling: Coupling) -> None:
+    """``lammps_set_fix_external_callback`` with :meth:`Coupling.raw_callback` (the same C
+    signature as the lammps module's wrapper, pointers passed as integers)."""
+    if lmp.c_bigint is not ctypes.c_int64:
+        raise RuntimeError("this LAMMPS library does not use 64-bit bigint; cannot register the callback")
+    setter = lmp.lib["lammps_set_fix_external_callback"]   # a fresh function object: own argtypes
+    setter.argtypes = [ctypes.c_void_p, ctypes.c_char_p, RAW_CALLBACK, ctypes.py_object]
+    setter.restype = None
+    cfunc = RAW_CALLBACK(coupling.raw_callback)
+    lmp.callback[fix_id] = {"function": cfunc, "caller": lmp}   # keep it alive with the instance
+    setter(lmp.lmp, fix_id.encode(), cfunc, lmp)
+    if lmp.has_exceptions and lmp.lib.lammps_has_error(lmp.lmp):
+        buf = ctypes.create_string_buffer(1000)
+        lmp.lib.lammps_get_last_error_message(lmp.lmp, buf, 1000)
+        raise RuntimeError(buf.value.decode())
