@@ -360,3 +360,68 @@ def test_skin_must_hold_the_pull_off_distance():
             L.command("run 0")
     finally:
         L.close()
+
+
+def _local_rows(L):
+    """Per-pair rows (id1, id2, dist, F_n, |F_t|, |F_r|, M_twist) of observe.lmp's computes, sorted."""
+    from lammps import LMP_STYLE_LOCAL, LMP_TYPE_ARRAY
+
+    ids = np.array(L.numpy.extract_compute("pairs", LMP_STYLE_LOCAL, LMP_TYPE_ARRAY)).reshape(-1, 2)
+    val = np.array(L.numpy.extract_compute("pforce", LMP_STYLE_LOCAL, LMP_TYPE_ARRAY)).reshape(-1, 5)
+    rows = np.hstack([np.sort(ids, axis=1), val])
+    return rows[np.lexsort((rows[:, 1], rows[:, 0]))]
+
+
+def test_restart_restores_contact_histories(tmp_path):
+    """write_restart in the middle of an impact, read back through the deck's resume path in a
+    new LAMMPS instance: every pair's normal, sliding, rolling and twisting force (which depend on
+    the stored displacements) and the wall's force equal the original ones at that step."""
+    from lammps_plugin.runner import run_deck
+
+    base = {"vim": 0.25, "gap0": 1e-7, "tmax": 2e-5, "settle_window": 0, "dump_every": 100000,
+            "thermo_every": 100000}
+    res = run_deck(INPUTS_DIR / "impact.lmp", base, tmp_path / "a", progress=False, keep_open=True)
+    L = res.lmp
+    try:
+        L.command(f"write_restart {tmp_path / 'mid.restart'}")
+        L.command("run 0 post no")
+        ref, wall_ref = _local_rows(L), [L.extract_fix("wall", 0, 1, k) for k in (0, 1)]
+    finally:
+        L.close()
+    assert (ref[:, 4] > 0).sum() > 10 and wall_ref[0] > 0      # sliding contacts and wall contacts exist
+    res = run_deck(INPUTS_DIR / "impact.lmp", {**base, "resume": tmp_path / "mid.restart"}, tmp_path / "b",
+                   progress=False, keep_open=True)
+    L = res.lmp
+    try:
+        assert res.summary["steps"] == 0
+        got, wall_got = _local_rows(L), [L.extract_fix("wall", 0, 1, k) for k in (0, 1)]
+    finally:
+        L.close()
+    np.testing.assert_array_equal(got[:, :2], ref[:, :2])
+    np.testing.assert_allclose(got[:, 2:], ref[:, 2:], rtol=1e-12, atol=0)
+    assert wall_got == pytest.approx(wall_ref, rel=1e-12)
+
+
+def test_without_a_compiler_the_default_scene_falls_back(tmp_path):
+    """No C++ compiler: the default run says so in one line and uses contact lammps; asking for
+    contact marshall explicitly stops with that reason (exit 2, no traceback)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    env = dict(os.environ, CXX=str(tmp_path / "no-such-compiler"))
+    run = [sys.executable, str(ROOT / "driver" / "run.py"), "inputs/impact.lmp", "-var", "tmax", "1e-7",
+           "--no-progress"]
+    out = subprocess.run(run + ["--out", str(tmp_path / "fb")], env=env, cwd=ROOT, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    lines = [ln for ln in out.stderr.splitlines() if "plugin" in ln]
+    assert len(lines) == 1 and "uses contact lammps" in lines[0]
+    assert json.loads((tmp_path / "fb" / "summary.json").read_text())["variables"]["contact"] == "lammps"
+    out = subprocess.run(run + ["-var", "contact", "marshall", "--out", str(tmp_path / "ex")], env=env, cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.strip().startswith("error: contact: marshall needs the compiled contact plugin")
