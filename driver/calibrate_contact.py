@@ -8,7 +8,10 @@ inputs/table1.lmp), Marshall's alpha_n, and a table of the restitution
 coefficient over 0.05-2 m/s for particle-particle and particle-wall impacts:
 Marshall's model (release at -delta_C), the calibrated LAMMPS model (ODE and,
 with --lammps, real LAMMPS runs of inputs/collision.lmp), and the alternative
-``viscoelastic`` law fitted the same way; then the sticking velocities.
+``viscoelastic`` law fitted the same way; with --lammps also real runs with the
+compiled plugin (``contact marshall``: Marshall's model itself, at the deck's
+dt_C, 1e-9 s above 1 m/s where the driver's 2 % rule asks for it); then the
+sticking velocities.
 """
 from __future__ import annotations
 
@@ -48,7 +51,7 @@ def main(argv=None):
         c_ve = c0 * math.exp(minimize_scalar(loss, bounds=(-3, 3), method="bounded").x)
         print(f"{target}: e(v)   [viscoelastic fit: damp = {c_ve:.4g} 1/(m s)]")
         hdr = f"{'v [m/s]':>8} {'Marshall':>9} {'LAMMPS-velocity':>16} {'viscoelastic':>13}"
-        print(hdr + (f" {'LAMMPS run':>11}" if args.lammps else ""))
+        print(hdr + (f" {'LAMMPS run':>11} {'plugin run':>11} {'plugin-Marshall':>16}" if args.lammps else ""))
         dev_v, dev_ve = [], []
         for v in v_tab:
             em = collision.restitution(v, pair, "marshall", alpha)
@@ -57,7 +60,8 @@ def main(argv=None):
             dev_v.append(abs(el - em)); dev_ve.append(abs(ev - em))
             row = f"{v:8.3f} {em:9.3f} {el:16.3f} {ev:13.3f}"
             if args.lammps:
-                row += f" {_lammps_e(v, target):11.3f}"
+                ep = _lammps_e(v, target, "marshall")
+                row += f" {_lammps_e(v, target, 'lammps'):11.3f} {ep:11.4f} {ep - em:16.4f}"
             print(row)
         print(f"max |e - e_Marshall|: velocity {max(dev_v):.3f}, viscoelastic {max(dev_ve):.3f}")
         vs_m = collision.sticking_velocity(pair, "marshall", alpha)
@@ -67,13 +71,14 @@ def main(argv=None):
               f"{collision.elastic_sticking_velocity(pair, 'lammps'):.4f} (LAMMPS release) m/s\n")
 
 
-def _lammps_e(v, target):
+def _lammps_e(v, target, contact):
     import tempfile
 
     from lammps_plugin.calibration import lammps_collision
 
+    extra = {"dtC": 1e-9} if v > 1.0 else {}
     with tempfile.TemporaryDirectory() as d:
-        return lammps_collision(v, target, Path(d))[0]
+        return lammps_collision(v, target, Path(d), contact=contact, **extra)[0]
 
 
 if __name__ == "__main__":

@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
-"""Effect of LAMMPS's JKR release point on the neutral fragmentation curve Theta_fr(v_im).
+"""Effect of the contact model on the neutral fragmentation curve Theta_fr(v_im).
 
-    python driver/study_release.py [--out runs/release_study] [--workers 2]
+    python driver/study_release.py [--out runs/release_study] [--workers 2] [--cases a,b]
+
+Cases: ``marshall`` (the plugin: the paper's model, release at -delta_C) and two runs of
+LAMMPS's own jkr (``contact lammps``):
 
 LAMMPS's ``jkr`` breaks a contact at -0.48 delta_C (separation work 0.462 F_C delta_C),
 Marshall's model at -delta_C (0.936 F_C delta_C).  LAMMPS has no switch for this, so
@@ -38,12 +41,14 @@ def gamma_equivalent(gamma=GAMMA):
     return gamma * (w_m / w_l) ** 0.6
 
 
-def spec(out: str, vims) -> dict:
-    """The study as a sweep: two cases (gamma, gamma_eq) x v_im x 3 orientations, damping held."""
+def spec(out: str, vims, only=None) -> dict:
+    """The study as a sweep: the cases (all, or those in ``only``) x v_im x 3 orientations."""
+    cases = {"marshall": {"charged": 0, "contact": "marshall"},
+             "lammps_release": {"charged": 0, "gamma": GAMMA, "contact": "lammps"},
+             "energy_equivalent": {"charged": 0, "gamma": gamma_equivalent(), "contact": "lammps"}}
     return {"deck": "inputs/impact.lmp", "out": out,
             "fixed": {"seed": 1, "eta_pp": 2.1691e-05, "eta_pw": 3.8023e-05, "dump_every": 40000},
-            "cases": {"lammps_release": {"charged": 0, "gamma": GAMMA},
-                      "energy_equivalent": {"charged": 0, "gamma": gamma_equivalent()}},
+            "cases": {k: v for k, v in cases.items() if k in (only or cases)},
             "grid": {"vim": [float(v) for v in vims], "rot": [0, 1, 2]}}
 
 
@@ -52,11 +57,13 @@ def main(argv=None):
     p.add_argument("--out", default=str(_bootstrap.ROOT / "runs" / "release_study"))
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--vims", default=",".join(map(str, VIMS)))
+    p.add_argument("--cases", default="marshall,lammps_release,energy_equivalent")
     args = p.parse_args(argv)
     from lammps_plugin.sweep import run_sweep
 
-    rows, agg = run_sweep(spec(args.out, args.vims.split(",")), workers=args.workers)
-    cases = ("lammps_release", "energy_equivalent")
+    only = args.cases.split(",")
+    rows, agg = run_sweep(spec(args.out, args.vims.split(","), only), workers=args.workers)
+    cases = [c for c in ("marshall", "lammps_release", "energy_equivalent") if c in only]
     print(f"gamma_eq = {gamma_equivalent() * 1e3:.2f} mJ/m^2")
     print(f"{'v_im':>6} " + " ".join(f"{lab:>22}" for lab in cases))
     for v in sorted({a["vim"] for a in agg}):
