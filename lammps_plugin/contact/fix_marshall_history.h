@@ -21,7 +21,7 @@ namespace LAMMPS_NS {
 class FixMarshallHistory : public Fix {
  public:
   static constexpr int MAXPARTNER = 24;    // contacts stored per atom
-  static constexpr int NHIST_ = 19;        // = MarshallLaw::NHIST (checked in the .cpp)
+  static constexpr int NHIST_ = 20;        // = MarshallLaw::NHIST (checked in the .cpp)
 
   FixMarshallHistory(class LAMMPS *, int, char **);
   ~FixMarshallHistory() override;

@@ -129,12 +129,9 @@ void FixWallMarshall::post_force(int /*vflag*/)
     if (!incontact[i]) {
       if (delta < 0.0) continue;    // creation at first geometric touch
       for (int q = 0; q < NHIST; q++) h[q] = 0.0;
-      const Scales sc = jkr_scales(mat[type[i]], radius[i]);
-      h[H_FC] = sc.FC;
-      h[H_A0] = sc.a0;
-      h[H_DC] = sc.dC;
+      init_history(mat[type[i]], radius[i], rmass[i], h);
     }
-    const Scales sc = {h[H_FC], h[H_A0], h[H_DC]};
+    const Scales sc = history_scales(h);
     double fa[3], ta[3], tb[3];
     // wall limit: R = r_i, M = m_i, the wall at rest and not rotating
     if (!contact(mat[type[i]], sc, nvec, delta, radius[i], rmass[i], v[i], radius[i] - delta, 0.0,

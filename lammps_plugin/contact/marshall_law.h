@@ -26,7 +26,8 @@ enum {
   H_FC = 16,    // pull-off force F_C [N] (Eq. A2), fixed at creation
   H_A0 = 17,    // zero-load contact radius a0 [m]
   H_DC = 18,    // critical overlap delta_C [m]
-  NHIST = 19
+  H_ETA0 = 19,  // alpha_n sqrt(M 4/3 E* a0) [kg/s]: eta_N = H_ETA0 sqrt(a/a0)
+  NHIST = 20
 };
 
 // material of a contact pair (mixed for unlike types / the wall)
@@ -44,11 +45,12 @@ struct Material {
 // JKR scales of Eq. (A2) for effective radius R [m]
 struct Scales {
   double FC, a0, dC;
+  double eta0;    // alpha_n sqrt(M 4/3 E* a0) [kg/s] (set by the caller, who knows M)
 };
 
 inline Scales jkr_scales(const Material &m, double R)
 {
-  Scales s;
+  Scales s{};
   if (m.gamma > 0.0) {
     s.FC = 3.0 * M_PI * m.gamma * R;
     s.a0 = std::cbrt(9.0 * M_PI * m.gamma * R * R / m.Estar);
@@ -57,6 +59,21 @@ inline Scales jkr_scales(const Material &m, double R)
     s.FC = s.a0 = s.dC = 0.0;
   }
   return s;
+}
+
+// the scales of a new contact, stored in its history (they never change: R, M are fixed)
+inline void init_history(const Material &m, double R, double M, double *h)
+{
+  const Scales sc = jkr_scales(m, R);
+  h[H_FC] = sc.FC;
+  h[H_A0] = sc.a0;
+  h[H_DC] = sc.dC;
+  h[H_ETA0] = m.alpha * std::sqrt(M * 4.0 / 3.0 * m.Estar * sc.a0);
+}
+
+inline Scales history_scales(const double *h)
+{
+  return Scales{h[H_FC], h[H_A0], h[H_DC], h[H_ETA0]};
 }
 
 /* sqrt(a/a0) from delta/delta_C on the stable branch a/a0 >= 6^(-2/3):
@@ -75,9 +92,10 @@ inline double s_from_dhat(double dhat, double s)
     if (step < -2.0 * s) step = -2.0 * s;    // f' tiny just above S_MIN: bounded jump up
     s -= step;
     if (s < S_MIN) return S_MIN;
-    // quadratic convergence: after a step of 1e-9 s the error is ~1e-18 s (near the
-    // release point, where f' -> 0 and convergence is linear, ~1e-9 s: F to 1e-8 F_C)
-    if (std::fabs(step) < 1e-9 * s) break;
+    // quadratic convergence, error after a step ~ (f''/2f') step^2 < 2 step^2: a step of
+    // 1e-7 s leaves < 2e-14 s (near the release point, where f' -> 0 and convergence is
+    // linear, ~1e-7 s: F to 1e-6 F_C there)
+    if (std::fabs(step) < 1e-7 * s) break;
   }
   return s;
 }
@@ -147,12 +165,14 @@ inline void rotate_into_plane(double *xi, const double *n)
   const double mag0 = dot(xi, xi);
   if (mag0 == 0.0) return;
   const double p = dot(xi, n);
-  for (int k = 0; k < 3; ++k) xi[k] -= p * n[k];
-  const double mag1 = dot(xi, xi);
-  if (mag1 > 0.0) {
-    const double f = std::sqrt(mag0 / mag1);
-    for (int k = 0; k < 3; ++k) xi[k] *= f;
+  const double x = p * p / mag0;    // sin^2 of the tilt out of the plane: ~1e-10 per step
+  if (x >= 1.0) {
+    for (int k = 0; k < 3; ++k) xi[k] = 0.0;
+    return;
   }
+  // length kept: factor 1/sqrt(1 - x), by its series while x is small (error < x^3)
+  const double f = x < 1e-4 ? 1.0 + x * (0.5 + 0.375 * x) : 1.0 / std::sqrt(1.0 - x);
+  for (int k = 0; k < 3; ++k) xi[k] = (xi[k] - p * n[k]) * f;
 }
 
 /* One contact between body a and body b (b may be the wall: wb = nullptr, rb = 0).
@@ -167,20 +187,20 @@ inline bool contact(const Material &m, const Scales &sc, const double *n, double
                     const double *wb, double dt, bool update, double *h, double *fa, double *ta,
                     double *tb)
 {
-  double a, Fne, s = h[H_S];
+  double a, Fne, etaN, s = h[H_S];
   if (sc.FC > 0.0) {
     if (delta < -sc.dC) return false;
     s = s_from_dhat(delta / sc.dC, s);
     const double ahat = s * s;
     a = ahat * sc.a0;
     Fne = 4.0 * sc.FC * (ahat * ahat * ahat - ahat * s);    // Eq. (A1), repulsive > 0
+    etaN = sc.eta0 * s;    // alpha_n sqrt(M K_n), K_n = 4/3 E* a = 4/3 E* a0 (a/a0)
   } else {    // Hertz limit gamma = 0
     if (delta < 0.0) return false;
     a = std::sqrt(R * delta);
     Fne = 4.0 / 3.0 * m.Estar * a * a * a / R;
+    etaN = m.alpha * std::sqrt(M * 4.0 / 3.0 * m.Estar * a);
   }
-  const double Kn = 4.0 / 3.0 * m.Estar * a;
-  const double etaN = m.alpha * std::sqrt(M * Kn);
   const double vn = dot(vrel, n);
   const double Fn = Fne - etaN * vn;    // along n, on a
 

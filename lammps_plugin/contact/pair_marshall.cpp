@@ -262,12 +262,8 @@ void PairMarshall::compute(int eflag, int vflag)
       if (k < 0) {
         if (!touching) continue;    // creation at first geometric touch
         k = hist->create(owner, tag[b], stamp);
-        double *h = hist->history(owner, k);
-        const double R = radius[a] * radius[b] / radsum;
-        const Scales sc = jkr_scales(mat[ita][itb], R);
-        h[H_FC] = sc.FC;
-        h[H_A0] = sc.a0;
-        h[H_DC] = sc.dC;
+        init_history(mat[ita][itb], radius[a] * radius[b] / radsum,
+                     rmass[a] * rmass[b] / (rmass[a] + rmass[b]), hist->history(owner, k));
       }
       double *h = hist->history(owner, k);
       const double r = std::sqrt(rsq);
@@ -277,7 +273,7 @@ void PairMarshall::compute(int eflag, int vflag)
       const double R = radius[a] * radius[b] / radsum;
       const double M = rmass[a] * rmass[b] / (rmass[a] + rmass[b]);
       const double vrel[3] = {v[a][0] - v[b][0], v[a][1] - v[b][1], v[a][2] - v[b][2]};
-      const Scales sc = {h[H_FC], h[H_A0], h[H_DC]};
+      const Scales sc = history_scales(h);
       double fa[3], ta[3], tb[3];
       if (!contact(mat[ita][itb], sc, nvec, delta, R, M, vrel, radius[a] - 0.5 * delta,
                    radius[b] - 0.5 * delta, omega[a], omega[b], dt, update_history, h, fa, ta, tb))
