@@ -425,3 +425,40 @@ def test_without_a_compiler_the_default_scene_falls_back(tmp_path):
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert out.stderr.strip().startswith("error: contact: marshall needs the compiled contact plugin")
+
+
+def test_histories_follow_their_atoms_through_sorting(tmp_path):
+    """LAMMPS's spatial sort every 50 steps (reorders the local atoms, hence the per-atom
+    history arrays) changes nothing but the summation order: 20 us into an impact (contacts
+    sliding, rolling, on the wall) positions agree to 1e-12 of the agglomerate size and every
+    pair force to 1e-9 of F_C, where a history lost at a reordering would reset its spring."""
+    from lammps_plugin.runner import run_deck
+
+    base = {"vim": 0.25, "gap0": 1e-7, "tmax": 2e-5, "settle_window": 0, "dump_every": 100000,
+            "thermo_every": 100000}
+    out = {}
+    for name, hook in (("plain", None), ("sorted", lambda L: L.command("atom_modify sort 50 0.0"))):
+        res = run_deck(INPUTS_DIR / "impact.lmp", base, tmp_path / name, progress=False, keep_open=True,
+                       setup_hook=hook)
+        L = res.lmp
+        try:
+            n = L.extract_global("nlocal")
+            ids = np.array(L.numpy.extract_atom("id")[:n])
+            x = np.array(L.numpy.extract_atom("x")[:n])[np.argsort(ids)]
+            out[name] = (x, _local_rows(L), ids)
+        finally:
+            L.close()
+    assert not np.array_equal(out["sorted"][2], np.sort(out["sorted"][2]))   # the sort did reorder
+    x0, r0, _ = out["plain"]
+    x1, r1, _ = out["sorted"]
+    assert np.abs(x1 - x0).max() < 1e-12 * 1e-4
+    np.testing.assert_array_equal(r1[:, :2], r0[:, :2])
+    assert (r0[:, 4] > 0).sum() > 10
+    np.testing.assert_allclose(r1[:, 3:], r0[:, 3:], rtol=0, atol=1e-9 * 4.854e-7)
+
+
+def test_unknown_contact_model_is_refused(tmp_path):
+    from lammps_plugin.runner import DeckError, run_deck
+
+    with pytest.raises(DeckError, match="contact: value 'hertz' is not allowed; allowed: marshall, lammps"):
+        run_deck(INPUTS_DIR / "impact.lmp", {"contact": "hertz", "tmax": 1e-7}, tmp_path, progress=False)
