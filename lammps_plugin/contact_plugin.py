@@ -3,9 +3,10 @@
 The C++ sources in ``lammps_plugin/contact/`` (``pair_style marshall``,
 ``fix wall/marshall``) are compiled against the PyPI wheel's own headers
 (``site-packages/lammps/include/lammps``) and MPICH's ``mpi.h`` (``<venv>/include``)
-with ``g++ -O3 -shared -fPIC -std=c++17 -DLAMMPS_SMALLBIG``.  The shared object is
-cached under ``<venv>/share/marshall_plugin/<hash>/`` where the hash covers the sources,
-the compiler command and the LAMMPS version, so it is rebuilt only when one of them changes.
+with ``g++ -O3 -march=native -shared -fPIC -std=c++17 -DLAMMPS_SMALLBIG``.  The shared
+object is cached under ``<venv>/share/marshall_plugin/<hash>/`` where the hash covers the
+sources, the compiler command, the LAMMPS version and the CPU model, so it is rebuilt only
+when one of them changes.
 Building takes ~5 s once; :func:`plugin_path` returns the cached file otherwise.
 """
 from __future__ import annotations
@@ -19,7 +20,7 @@ import tempfile
 from pathlib import Path
 
 SOURCE_DIR = Path(__file__).resolve().parent / "contact"
-FLAGS = ["-O3", "-shared", "-fPIC", "-std=c++17", "-DLAMMPS_SMALLBIG", "-DNDEBUG"]
+FLAGS = ["-O3", "-march=native", "-shared", "-fPIC", "-std=c++17", "-DLAMMPS_SMALLBIG", "-DNDEBUG"]
 #: the plugin's styles (what ``plugin load`` registers)
 STYLES = (("pair", "marshall"), ("fix", "wall/marshall"), ("fix", "MARSHALL/HISTORY"))
 
@@ -56,7 +57,20 @@ def _key(cxx: str, incs: list[Path]) -> str:
         h.update(src.read_bytes())
     h.update(" ".join([cxx, *FLAGS, *map(str, incs)]).encode())
     h.update(str(getattr(lammps, "__version__", "")).encode())
+    h.update(_cpu_model().encode())    # -march=native: a venv moved to another CPU rebuilds
     return h.hexdigest()[:16]
+
+
+def _cpu_model() -> str:
+    import platform
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("model name", "flags", "Features")):
+                return line
+    except OSError:
+        pass
+    return platform.machine() + platform.processor()
 
 
 def cache_dir() -> Path:
