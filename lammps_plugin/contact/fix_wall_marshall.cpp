@@ -17,8 +17,6 @@ using namespace LAMMPS_NS;
 using namespace FixConst;
 using namespace MarshallLaw;
 
-static const char *WALL_KEYS[] = {"E", "nu", "gamma", "e", "mu", "theta_crit", "eta_t", "eta_r"};
-
 /* fix ID group wall/marshall zplane z0 [E v] [nu v] [gamma v] [e v] [mu v] [theta_crit v]
    [eta_t v] [eta_r v]; material keywords default to the particle's (pair_coeff I I). */
 FixWallMarshall::FixWallMarshall(LAMMPS *lmp, int narg, char **arg) :
@@ -27,28 +25,8 @@ FixWallMarshall::FixWallMarshall(LAMMPS *lmp, int narg, char **arg) :
   if (narg < 5 || strcmp(arg[3], "zplane") != 0)
     error->all(FLERR, "fix wall/marshall: expected 'fix ID group wall/marshall zplane z0 [keyword value ...]'");
   z0 = utils::numeric(FLERR, arg[4], false, lmp);
-  for (int q = 0; q < 8; q++) wgiven[q] = 0;
-  for (int iarg = 5; iarg < narg; iarg += 2) {
-    int k = -1;
-    for (int q = 0; q < 8; q++)
-      if (strcmp(arg[iarg], WALL_KEYS[q]) == 0) k = q;
-    if (k < 0)
-      error->all(FLERR, "fix wall/marshall: unknown keyword '{}'; allowed: E nu gamma e mu theta_crit "
-                 "eta_t eta_r", arg[iarg]);
-    if (iarg + 1 >= narg) error->all(FLERR, "fix wall/marshall: keyword {} needs a value", arg[iarg]);
-    wparam[k] = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
-    wgiven[k] = 1;
-  }
-  if (wgiven[0] && !(wparam[0] > 0.0)) error->all(FLERR, "fix wall/marshall: E = {} must be > 0 Pa", wparam[0]);
-  if (wgiven[1] && !(wparam[1] > -1.0 && wparam[1] < 0.5))
-    error->all(FLERR, "fix wall/marshall: nu = {} must be in (-1, 0.5)", wparam[1]);
-  if (wgiven[2] && !(wparam[2] >= 0.0)) error->all(FLERR, "fix wall/marshall: gamma = {} must be >= 0 J/m^2", wparam[2]);
-  if (wgiven[3] && !(wparam[3] > 0.0 && wparam[3] <= 1.0))
-    error->all(FLERR, "fix wall/marshall: e = {} must be in (0, 1]", wparam[3]);
-  if (wgiven[4] && !(wparam[4] >= 0.0)) error->all(FLERR, "fix wall/marshall: mu = {} must be >= 0", wparam[4]);
-  if (wgiven[5] && !(wparam[5] >= 0.0)) error->all(FLERR, "fix wall/marshall: theta_crit = {} must be >= 0 rad", wparam[5]);
-  if (wgiven[6] && !(wparam[6] >= 0.0)) error->all(FLERR, "fix wall/marshall: eta_t = {} must be >= 0", wparam[6]);
-  if (wgiven[7] && !(wparam[7] >= 0.0)) error->all(FLERR, "fix wall/marshall: eta_r = {} must be >= 0", wparam[7]);
+  for (int q = 0; q < PairMarshall::NPARAM; q++) wgiven[q] = 0;
+  PairMarshall::parse_material(lmp, "fix wall/marshall", narg - 5, arg + 5, wparam, wgiven);
   if (!atom->radius_flag || !atom->rmass_flag || !atom->omega_flag || !atom->torque_flag) error->all(FLERR, "fix wall/marshall requires atom_style sphere");
 
   scalar_flag = 1;

@@ -99,30 +99,9 @@ void PairMarshall::coeff(int narg, char **arg)
   int given[NPARAM] = {0};
   p[P_ETA_T] = p[P_ETA_R] = 1.0;
   given[P_ETA_T] = given[P_ETA_R] = 1;
-  for (int iarg = 2; iarg < narg; iarg += 2) {
-    int k = -1;
-    for (int q = 0; q < NPARAM; q++)
-      if (strcmp(arg[iarg], PARAM_NAMES[q]) == 0) k = q;
-    if (k < 0)
-      error->all(FLERR, "pair_coeff marshall: unknown keyword '{}'; allowed: E nu gamma e mu "
-                 "theta_crit eta_t eta_r", arg[iarg]);
-    if (iarg + 1 >= narg) error->all(FLERR, "pair_coeff marshall: keyword {} needs a value", arg[iarg]);
-    p[k] = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
-    given[k] = 1;
-  }
+  parse_material(lmp, "pair_coeff marshall", narg - 2, arg + 2, p, given);
   for (int q = 0; q < NPARAM; q++)
     if (!given[q]) error->all(FLERR, "pair_coeff marshall: keyword {} is missing", PARAM_NAMES[q]);
-  if (!(p[P_E] > 0.0)) error->all(FLERR, "pair_coeff marshall: E = {} must be > 0 Pa", p[P_E]);
-  if (!(p[P_NU] > -1.0 && p[P_NU] < 0.5))
-    error->all(FLERR, "pair_coeff marshall: nu = {} must be in (-1, 0.5)", p[P_NU]);
-  if (!(p[P_GAMMA] >= 0.0)) error->all(FLERR, "pair_coeff marshall: gamma = {} must be >= 0 J/m^2", p[P_GAMMA]);
-  if (!(p[P_E_REST] > 0.0 && p[P_E_REST] <= 1.0))
-    error->all(FLERR, "pair_coeff marshall: e = {} must be in (0, 1]", p[P_E_REST]);
-  if (!(p[P_MU] >= 0.0)) error->all(FLERR, "pair_coeff marshall: mu = {} must be >= 0", p[P_MU]);
-  if (!(p[P_THETA] >= 0.0))
-    error->all(FLERR, "pair_coeff marshall: theta_crit = {} must be >= 0 rad", p[P_THETA]);
-  if (!(p[P_ETA_T] >= 0.0)) error->all(FLERR, "pair_coeff marshall: eta_t = {} must be >= 0", p[P_ETA_T]);
-  if (!(p[P_ETA_R] >= 0.0)) error->all(FLERR, "pair_coeff marshall: eta_r = {} must be >= 0", p[P_ETA_R]);
 
   const int n = atom->ntypes;
   int count = 0;
@@ -137,6 +116,38 @@ void PairMarshall::coeff(int narg, char **arg)
       count++;
     }
   if (count == 0) error->all(FLERR, "pair_coeff marshall: no type pair in {} {}", arg[0], arg[1]);
+}
+
+/* keyword/value pairs of the material (pair_coeff, fix wall/marshall) into p[NPARAM]; each
+   value checked against its allowed range, an error naming the keyword otherwise */
+void PairMarshall::parse_material(LAMMPS *lmp, const char *who, int narg, char **arg, double *p, int *given)
+{
+  struct Range {
+    double lo, hi;
+    bool lo_open, hi_open;
+    const char *text;
+  };
+  static const Range RANGES[NPARAM] = {
+      {0.0, INFINITY, true, true, "> 0 Pa"},         {-1.0, 0.5, true, true, "in (-1, 0.5)"},
+      {0.0, INFINITY, false, true, ">= 0 J/m^2"},    {0.0, 1.0, true, false, "in (0, 1]"},
+      {0.0, INFINITY, false, true, ">= 0"},          {0.0, INFINITY, false, true, ">= 0 rad"},
+      {0.0, INFINITY, false, true, ">= 0"},          {0.0, INFINITY, false, true, ">= 0"}};
+  Error *error = lmp->error;
+  for (int iarg = 0; iarg < narg; iarg += 2) {
+    int k = -1;
+    for (int q = 0; q < NPARAM; q++)
+      if (strcmp(arg[iarg], PARAM_NAMES[q]) == 0) k = q;
+    if (k < 0)
+      error->all(FLERR, "{}: unknown keyword '{}'; allowed: E nu gamma e mu theta_crit eta_t eta_r", who,
+                 arg[iarg]);
+    if (iarg + 1 >= narg) error->all(FLERR, "{}: keyword {} needs a value", who, arg[iarg]);
+    const double x = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
+    const Range &r = RANGES[k];
+    const bool ok = (r.lo_open ? x > r.lo : x >= r.lo) && (r.hi_open ? x < r.hi : x <= r.hi);
+    if (!ok) error->all(FLERR, "{}: {} = {} must be {}", who, PARAM_NAMES[k], x, r.text);
+    p[k] = x;
+    given[k] = 1;
+  }
 }
 
 /* Effective material of two bodies (Eq. A2 and Marshall 2009):

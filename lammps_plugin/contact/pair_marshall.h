@@ -38,6 +38,7 @@ class PairMarshall : public Pair {
   enum { P_E, P_NU, P_GAMMA, P_E_REST, P_MU, P_THETA, P_ETA_T, P_ETA_R, NPARAM };
   const double *type_params(int itype) const { return param[itype]; }
   int ncontacts();
+  static void parse_material(class LAMMPS *, const char *who, int narg, char **arg, double *p, int *given);
 
  protected:
   double **param;                    // per type (from pair_coeff I I)
