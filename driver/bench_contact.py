@@ -12,8 +12,9 @@ from one run with a single `run` command (no progress chunks).  Also a Coulomb-m
 (kappa_p = kappa_0 = 1) impact of the same window against the neutral one, per step, with the
 deck's bem_every = 40 (the paper's dt_E = 40 dt_C).
 
-`--full` adds the whole-length runs (one each): neutral 0.085 s with settle_window 0, and
-kappa_p = 10 0.085 s (392 patches, bem_every 20, bem_adapt 3e-3), each with both models.
+`--full` adds the whole-length runs (one each): neutral 0.085 s with settle_window 0 with both
+models, and kappa_p = 10 0.085 s (392 patches, bem_every 20, bem_adapt 3e-3) with the plugin
+(`--full-native` also with LAMMPS's jkr: ~7 min more).
 """
 from __future__ import annotations
 
@@ -54,6 +55,7 @@ def main(argv=None):
     p.add_argument("--tmax", type=float, default=5e-4)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--full", action="store_true")
+    p.add_argument("--full-native", action="store_true")
     args = p.parse_args(argv)
     from lammps_plugin.runner import INPUTS_DIR, run_deck
 
@@ -99,7 +101,7 @@ def main(argv=None):
             full = {"neutral, settle 0": {"charged": 0},
                     "kappa_p=10 adaptive": {"charged": 1, "kappa_p": 10, "bem_every": 20, "bem_adapt": 3e-3}}
             for name, extra in full.items():
-                for m in MODELS:
+                for m in MODELS if (name.startswith("neutral") or args.full_native) else ("marshall",):
                     r = run_deck(deck, {**base, "tmax": 0.085, **extra, "contact": m,
                                         "dump_every": 400000, "thermo_every": 400000}, d / f"full-{name}-{m}",
                                  progress=False)
