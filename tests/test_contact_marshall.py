@@ -462,3 +462,13 @@ def test_unknown_contact_model_is_refused(tmp_path):
 
     with pytest.raises(DeckError, match="contact: value 'hertz' is not allowed; allowed: marshall, lammps"):
         run_deck(INPUTS_DIR / "impact.lmp", {"contact": "hertz", "tmax": 1e-7}, tmp_path, progress=False)
+
+
+def test_point_particles_are_refused():
+    L, _ = two_spheres(0.0)
+    try:
+        L.command("set atom 1 diameter 0.0")
+        with pytest.raises(Exception, match="atom 1 has radius 0 m"):
+            L.command("run 0")
+    finally:
+        L.close()

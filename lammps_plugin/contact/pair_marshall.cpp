@@ -200,8 +200,12 @@ void PairMarshall::init_style()
   const int n = atom->ntypes;
   double *local = new double[n + 1];
   for (int i = 0; i <= n; i++) local[i] = 0.0;
-  for (int i = 0; i < atom->nlocal; i++)
+  for (int i = 0; i < atom->nlocal; i++) {
+    if (!(atom->radius[i] > 0.0) || !(atom->rmass[i] > 0.0))
+      error->one(FLERR, "pair marshall: atom {} has radius {} m and mass {} kg; both must be > 0",
+                 atom->tag[i], atom->radius[i], atom->rmass[i]);
     local[atom->type[i]] = MAX(local[atom->type[i]], atom->radius[i]);
+  }
   MPI_Allreduce(local, maxrad, n + 1, MPI_DOUBLE, MPI_MAX, world);
   delete[] local;
 }
