@@ -7,8 +7,38 @@
 #define LMP_MARSHALL_LAW_H
 
 #include <cmath>
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#endif
 
 namespace MarshallLaw {
+
+/* Flush denormals to zero on this thread (x86 MXCSR FTZ + DAZ); returns the previous state.
+   A particle resting alone on the wall, or a pair at rest, relaxes exponentially toward the
+   exact JKR equilibrium with nothing to perturb it, so its velocity, spin and force decay
+   into the denormal range (< 2.2e-308) after some 1e5 damping times (~50 ms here), where
+   every arithmetic operation costs ~100 times more: measured, the step time of a neutral
+   impact rose from 2.3 to 8.7 us after 55 ms, 85 % of it in nve/sphere and the wall.  Such
+   values are zero for any SI quantity of this model. */
+inline unsigned int flush_denormals()
+{
+#if defined(__SSE__)
+  const unsigned int old = _mm_getcsr();
+  _mm_setcsr(old | 0x8040u);    // FTZ (bit 15) | DAZ (bit 6)
+  return old;
+#else
+  return 0u;
+#endif
+}
+
+inline void restore_fp_state(unsigned int old)
+{
+#if defined(__SSE__)
+  _mm_setcsr(old);
+#else
+  (void) old;
+#endif
+}
 
 static constexpr double SIX13 = 1.8171205928321397;    // 6^(1/3)
 static constexpr double S_MIN = 0.5503212081491045;    // sqrt(a/a0) at delta = -delta_C: 6^(-1/3)

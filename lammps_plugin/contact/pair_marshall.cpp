@@ -41,10 +41,13 @@ PairMarshall::PairMarshall(LAMMPS *lmp) : Pair(lmp)
   maxrad = nullptr;
   hist = nullptr;
   stamp = 0;
+  fp_saved = 0;
+  fp_set = false;
 }
 
 PairMarshall::~PairMarshall()
 {
+  if (fp_set) restore_fp_state(fp_saved);
   delete[] svector;
   if (modify && modify->get_fix_by_id(HISTORY_ID)) modify->delete_fix(HISTORY_ID);
   if (allocated) {
@@ -190,6 +193,10 @@ void PairMarshall::init_style()
     error->all(FLERR, "pair marshall with periodic boundaries requires comm_modify vel yes");
 
   neighbor->add_request(this, NeighConst::REQ_SIZE);
+  if (!fp_set) {    // denormals -> 0 on this thread while the style exists (see marshall_law.h)
+    fp_saved = flush_denormals();
+    fp_set = true;
+  }
 
   auto f = modify->get_fix_by_id(HISTORY_ID);
   if (!f) f = modify->add_fix(std::string(HISTORY_ID) + " all MARSHALL/HISTORY");
