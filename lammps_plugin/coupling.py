@@ -183,10 +183,10 @@ def closest_pair(x):
     bi = bj = -1
     for i in range(n):
         for j in range(i + 1, n):
-            d = math.sqrt((x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2)
-            if d < best:
-                best, bi, bj = d, i, j
-    return bi, bj, best
+            d2 = (x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2
+            if d2 < best:
+                best, bi, bj = d2, i, j
+    return bi, bj, math.sqrt(best)
 
 
 @dataclass
@@ -260,6 +260,7 @@ class Coupling:
     report_stats: bool = False
     _view_key: tuple = ()
     _views: tuple = ()
+    _pair_scales: np.ndarray | None = None     # update_rule.pair_scales at the last solve
 
     def _intersection(self, ntimestep, i, j, d):
         raise PatchIntersectionError(
@@ -348,8 +349,8 @@ class Coupling:
                 self._intersection(ntimestep, i, j, d)
             adapt = self.settings.adapt
             if adapt > 0.0 and self.last_forces is not None and nlocal > 1:
-                m = update_rule.hold(pos, self.last_positions, self.last_forces, self._radii,
-                                     self.settings.rp, self.last_fragments, self._rotations, adapt, order, f)
+                m = update_rule.hold(pos, self.last_positions, self.last_forces, self._pair_scales,
+                                     self.last_fragments, self._rotations, adapt, order, f)
                 if m < adapt:                              # nothing deformed enough: forces held
                     self.n_skipped += 1
                     return
@@ -367,6 +368,7 @@ class Coupling:
             if adapt > 0.0:
                 self.last_forces = forces
                 self.last_positions = pos.copy()
+                self._pair_scales = update_rule.pair_scales(self.last_positions, self._radii, self.settings.rp)
                 self.last_fragments = update_rule.fragments(pos, self._radii, self.settings.rp)
                 self._rotations = update_rule.identity_rotations(int(self.last_fragments.max()) + 1)
             # per-update stats for thermo, as internal variables the deck declares (BEM solves

@@ -198,7 +198,7 @@ def relative_motion(pos, pos_last, radii, rp, labels, R):
     """m of the module docstring; pos, pos_last (N, 3) [m], radii (N,) [m], rp [m],
     labels (N,) fragment of each sphere at the last solve, R (ncomp, 3, 3) their rotations."""
     n = pos.shape[0]
-    worst = 0.0
+    worst2 = 0.0
     for i in range(n):
         for j in range(i + 1, n):
             a0 = pos_last[i, 0] - pos_last[j, 0]
@@ -216,21 +216,66 @@ def relative_motion(pos, pos_last, radii, rp, labels, R):
             denom = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) - radii[i] - radii[j] + rp
             if denom < 1e-3 * rp:
                 denom = 1e-3 * rp
-            m = np.sqrt(b0 * b0 + b1 * b1 + b2 * b2) / denom
-            if m > worst:
-                worst = m
-    return worst
+            # m^2 = |b|^2 / denom^2, compared cross-multiplied (no sqrt or division per pair)
+            b2 = b0 * b0 + b1 * b1 + b2 * b2
+            d2 = denom * denom
+            if b2 > worst2 * d2:
+                worst2 = b2 / d2
+    return np.sqrt(worst2)
 
 
 @njit(cache=True)
-def hold(pos, pos_last, forces_last, radii, rp, labels, R, eps, order, f_out):
+def pair_scales(pos_last, radii, rp):
+    """1/denom^2 of every pair i < j (row-major), denom = |x_i - x_j| - r_i - r_j + rp at the
+    last solve (at least 1e-3 rp): the normalisation of m, fixed between solves [1/m^2]."""
+    n = pos_last.shape[0]
+    out = np.empty(n * (n - 1) // 2)
+    k = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            a0 = pos_last[i, 0] - pos_last[j, 0]
+            a1 = pos_last[i, 1] - pos_last[j, 1]
+            a2 = pos_last[i, 2] - pos_last[j, 2]
+            denom = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) - radii[i] - radii[j] + rp
+            if denom < 1e-3 * rp:
+                denom = 1e-3 * rp
+            out[k] = 1.0 / (denom * denom)
+            k += 1
+    return out
+
+
+@njit(cache=True)
+def hold(pos, pos_last, forces_last, inv_d2, labels, R, eps, order, f_out):
     """One callback of the rule: fit the fragments' rotations into R (ncomp, 3, 3), measure
-    m, and if m < eps write the held forces R_c(i) F_i^last [N] into f_out[order[i]]
-    (LAMMPS's atom order).  Returns m."""
+    m (as :func:`relative_motion`, with the pair normalisation ``inv_d2`` of
+    :func:`pair_scales` computed once per solve), and if m < eps write the held forces
+    R_c(i) F_i^last [N] into f_out[order[i]] (LAMMPS's atom order).  Returns m."""
     fit_rotations(pos, pos_last, labels, R)
-    m = relative_motion(pos, pos_last, radii, rp, labels, R)
+    n = pos.shape[0]
+    worst2 = 0.0
+    k = 0
+    for i in range(n):
+        ci = labels[i]
+        for j in range(i + 1, n):
+            a0 = pos_last[i, 0] - pos_last[j, 0]
+            a1 = pos_last[i, 1] - pos_last[j, 1]
+            a2 = pos_last[i, 2] - pos_last[j, 2]
+            if labels[j] == ci:
+                r0 = R[ci, 0, 0] * a0 + R[ci, 0, 1] * a1 + R[ci, 0, 2] * a2
+                r1 = R[ci, 1, 0] * a0 + R[ci, 1, 1] * a1 + R[ci, 1, 2] * a2
+                r2 = R[ci, 2, 0] * a0 + R[ci, 2, 1] * a1 + R[ci, 2, 2] * a2
+            else:
+                r0, r1, r2 = a0, a1, a2
+            b0 = pos[i, 0] - pos[j, 0] - r0
+            b1 = pos[i, 1] - pos[j, 1] - r1
+            b2 = pos[i, 2] - pos[j, 2] - r2
+            m2 = (b0 * b0 + b1 * b1 + b2 * b2) * inv_d2[k]
+            k += 1
+            if m2 > worst2:
+                worst2 = m2
+    m = np.sqrt(worst2)
     if m < eps:
-        for i in range(pos.shape[0]):
+        for i in range(n):
             c = labels[i]
             o = order[i]
             for a in range(3):
@@ -253,8 +298,9 @@ def held_forces(pos, pos_last, forces_last, radii, rp, labels, eps):
     if eps <= 0.0 or pos_last is None or len(pos) < 2:
         return None
     out = np.empty((len(pos), 3))
-    m = hold(np.ascontiguousarray(pos, float), np.ascontiguousarray(pos_last, float),
-             np.ascontiguousarray(forces_last, float), np.ascontiguousarray(radii, float), float(rp),
+    pos_last = np.ascontiguousarray(pos_last, float)
+    inv_d2 = pair_scales(pos_last, np.ascontiguousarray(radii, float), float(rp))
+    m = hold(np.ascontiguousarray(pos, float), pos_last, np.ascontiguousarray(forces_last, float), inv_d2,
              np.ascontiguousarray(labels, np.int64), identity_rotations(int(labels.max()) + 1), float(eps),
              np.arange(len(pos)), out)
     return out if m < eps else None
