@@ -73,10 +73,19 @@ class ImpactStats:
         self.steps, self.n_agg, self.n_id, self.n_op = [], [], [], []
 
     def _charges(self):
+        import warnings
+
         import MDAnalysis as mda
 
-        u = mda.Universe(str(self.run_dir / "atoms.dump"), format="LAMMPSDUMP", additional_columns=["q"],
-                         lammps_coordinate_convention="unscaled")
+        # the frame interval in MDAnalysis's unit (ps), so that its reader need not guess it;
+        # its LAMMPS dump parser always "guesses" masses (a dump has none): that warning is
+        # expected and the masses are never used here
+        v = self.summary["variables"]
+        dt_ps = float(v.get("dump_every", 1)) * float(self.summary.get("dt_s", 1e-12)) * 1e12
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Guessed all Masses to 1.0", category=UserWarning)
+            u = mda.Universe(str(self.run_dir / "atoms.dump"), format="LAMMPSDUMP", additional_columns=["q"],
+                             lammps_coordinate_convention="unscaled", dt=dt_ps)
         ts = u.trajectory[0]
         q = np.zeros(self.n)
         q[u.atoms.ids - 1] = ts.data["q"]

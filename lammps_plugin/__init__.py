@@ -2,10 +2,18 @@
 
 Importing this package makes the PyPI ``lammps`` wheel loadable: the wheel's
 ``liblammps.so`` needs MPICH's ``libmpi.so.12``, which the ``lammps[mpi]``
-extra installs into ``<venv>/lib`` where the dynamic loader does not look.
-:func:`lammps_plugin.lammps_loader.new_lammps` preloads it, so no user ever
-has to set ``LD_LIBRARY_PATH``.
+extra installs into ``<venv>/lib`` where the dynamic loader does not look; it is
+preloaded here (one ``dlopen``, ~1 ms), so ``import lammps_plugin`` followed by a
+user's own ``from lammps import lammps; lammps()`` works with no ``LD_LIBRARY_PATH``.
+If MPICH is missing the import still succeeds and :func:`new_lammps` raises the
+reason.  :func:`lammps_plugin.contact_plugin.load` adds the project's contact styles
+to an instance.
 """
 from .lammps_loader import new_lammps, preload_mpi  # noqa: F401
+
+try:
+    preload_mpi()
+except ImportError:  # reported by new_lammps(), not at import (analysis needs no LAMMPS)
+    pass
 
 __all__ = ["new_lammps", "preload_mpi"]

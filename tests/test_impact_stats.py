@@ -30,6 +30,7 @@ def test_same_and_opposite_sign_contacts_and_f_C():
     assert (f_id, f_op) == (-1.0, 1.0)
 
 
+@pytest.mark.filterwarnings("error::UserWarning")   # no library warning reaches the user
 def test_stats_of_a_real_charged_run(tmp_path):
     from lammps_plugin.runner import run_deck
 

@@ -21,3 +21,13 @@ def test_plain_import_fails_without_preload():
     code = "import lammps; lammps.lammps(cmdargs=['-log','none','-screen','none'])"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode != 0 and "libmpi" in (out.stderr + out.stdout)
+
+
+def test_import_of_the_package_makes_the_wheel_loadable():
+    """A user's own script: `import lammps_plugin`, then plain `from lammps import lammps`."""
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_LIBRARY_PATH", "LD_PRELOAD")}
+    code = ("import lammps_plugin; from lammps import lammps; "
+            "L = lammps(cmdargs=['-log', 'none', '-screen', 'none']); print(L.version()); L.close()")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert int(out.stdout.split()[-1]) >= 20250722
