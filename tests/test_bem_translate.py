@@ -3,7 +3,7 @@ differences, serial == parallel, warm-start / zero-iteration path, old path agre
 import numpy as np
 import pytest
 
-from lammps_plugin.bem import EPS0, Solver, kernels, solve, translate
+from lammps_plugin.bem import Solver, kernels, solve, translate
 from lammps_plugin.bem.mesh import real_sph_harm
 from lammps_plugin.bem.operator import _packed_grids
 from lammps_plugin.bem.testing import random_agglomerate
@@ -157,7 +157,6 @@ def test_dielectric_torque_vanishes_two_spheres_off_axis():
     r = solve(c, [RP, RP], q, 10.0)
     F = np.linalg.norm(r.forces, axis=1).max()
     assert np.abs(r.torques).max() <= 1e-9 * F * RP
-    assert np.isfinite(EPS0)
 
 
 def _turn(axis, th):

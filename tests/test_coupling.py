@@ -48,18 +48,41 @@ def test_like_charges_repel_with_coulomb_energy_balance(tmp_path):
     assert v == pytest.approx(predicted, rel=1e-4)      # velocity Verlet, force updated every step
 
 
+def _held_coulomb_pair(d0, q, mu, every, dt=2.5e-9, t_end=4e-5):
+    """Two point charges parting from rest, integrated here by LAMMPS's velocity Verlet with
+    the Coulomb force re-evaluated every `every` steps and held in between: (d, v) at t_end."""
+    force = lambda d: q * q / (4 * math.pi * EPS0 * d * d)  # noqa: E731
+    d, v = d0, 0.0
+    held = force(d)
+    for k in range(round(t_end / dt)):
+        v += 0.5 * dt * held / mu
+        d += dt * v
+        if (k + 1) % every == 0:
+            held = force(d)
+        v += 0.5 * dt * held / mu
+    return d, v
+
+
 def test_held_forces_lag_by_half_an_update(tmp_path):
     """Forces held for 40 steps (dt_E = 1e-7 s, the paper's rule) lag the exact ones by ~dt_E/2:
-    the separation differs from an every-step update by at most dt_E * v (v the final relative speed)."""
+    the repulsion falls as the spheres part, so the held force is the larger one and the pair
+    ends farther apart and faster.  LAMMPS + the coupling against an independent integration of
+    the same scheme (velocity Verlet, force held for N steps), for N = 1 and 40: the speed-up and
+    the extra separation agree to the printed digits (thermo: 7 significant digits)."""
     out = {}
+    d0 = 21e-6
     for every in (1, 40):
         run_deck(INPUTS_DIR / "two_spheres.lmp", {"kappa_p": 1.0, "sigma1": 5e-5, "sigma2": 5e-5,
-                                                  "d0": 21e-6, "tmax": 4e-5, "bem_every": every},
+                                                  "d0": d0, "tmax": 4e-5, "bem_every": every},
                  tmp_path / f"e{every}", progress=False)
         out[every] = thermo_rows(tmp_path / f"e{every}" / "log.lammps")[-1, 3:5]
-    (d1, v1), (d40, _) = out[1], out[40]
-    assert d40 != d1
-    assert abs(d40 - d1) <= 40 * 2.5e-9 * v1
+    (d1, v1), (d40, v40) = out[1], out[40]
+    q = 4 * math.pi * RP**2 * 5e-5
+    mu = 4 / 3 * math.pi * RP**3 * 2500 / 2
+    (r1, u1), (r40, u40) = (_held_coulomb_pair(d0, q, mu, n) for n in (1, 40))
+    assert v40 - v1 == pytest.approx(u40 - u1, rel=5e-3)
+    assert d40 - d1 == pytest.approx(r40 - r1, rel=5e-3)
+    assert 0 < d40 - d1 <= 40 * 2.5e-9 * v1
 
 
 def test_patch_shell_intersection_stops_with_named_atoms(tmp_path):

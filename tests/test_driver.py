@@ -42,10 +42,20 @@ def test_dumps_read_by_mdanalysis(short_impact):
     ts = u.trajectory[0]
     np.testing.assert_allclose(ts.data["radius"], 10.3e-6, rtol=1e-6)
     np.testing.assert_allclose(ts.velocities[:, 2], -0.25, rtol=1e-6)
-    # after 0.3 ms the agglomerate has hit the wall (1 um gap at 0.25 m/s = 4 us):
-    # the mean vertical velocity has been reversed or reduced
-    vz_end = u.trajectory[-1].velocities[:, 2].mean()
-    assert vz_end > -0.2
+    # after 0.3 ms the agglomerate has hit the wall (1 um gap at 0.25 m/s = 4 us) and the wall
+    # has taken its momentum: the mean vertical velocity is within 10 % of v_im of zero (measured
+    # -0.046 v_im; no wall would leave -v_im, an elastic one +v_im e) ...
+    last = u.trajectory[-1]
+    assert abs(last.velocities[:, 2].mean()) < 0.1 * 0.25
+    # ... and the particles resting on it sit at the JKR zero-load overlap of a wall contact,
+    # delta_0 = 6^(1/3) (2 - 4/3) delta_C = 1.211 delta_C = 0.989 nm (Table I, R = r_pc; Coulomb
+    # loads of ~1e-2 F_C shift it by ~1 %).  Positions from the dump (x - origin, float32 in
+    # MDAnalysis), so the gap is read from the text dump itself.
+    rows = (short_impact / "atoms.dump").read_text().split("ITEM: ATOMS")[-1].strip().splitlines()
+    cols = rows[0].split()
+    a = np.array([[float(x) for x in r.split()] for r in rows[1:]])
+    gap = a[:, cols.index("z")] - a[:, cols.index("radius")]
+    assert -gap.min() == pytest.approx(1.2114 * 8.168e-10, rel=0.05)
 
 
 def test_contact_dump_has_lammps_contacts(short_impact):

@@ -32,21 +32,27 @@ def test_same_and_opposite_sign_contacts_and_f_C():
 
 @pytest.mark.filterwarnings("error::UserWarning")   # no library warning reaches the user
 def test_stats_of_a_real_charged_run(tmp_path):
+    """Two real runs of seed 1 (kappa_p = 1), 20 us each: launched 10 um above the wall it is still
+    one agglomerate at the end, with seed 1's own R_g and D_f (README, Agglomerates: 3.584, 2.86);
+    launched 1 um above it hits the wall at 4 us and breaks up, and Theta_fr is Eq. 25 of the
+    fragments counted from the contact dump."""
     from lammps_plugin.runner import run_deck
 
-    run_deck(INPUTS / "impact.lmp", {"charged": 1, "kappa_p": 1, "tmax": 2e-5, "gap0": 1e-6, "dump_every": 2000},
-             tmp_path, progress=False)
-    r = impact_stats.ImpactStats(tmp_path).run().results
-    assert r["n_agg_max"] >= r["n_agg"] >= 1
-    assert 0.0 <= r["theta_fr"] <= 1.0
-    # the agglomerate of seed 1 starts with 71 contacts, 25 positive and 25 negative particles
-    s = impact_stats.ImpactStats(tmp_path)
-    s.run()
-    assert s.n_id[0] + s.n_op[0] == 71
-    assert (s.charges > 0).sum() == 25
-    # U0 normalisation: U_inter of the initial agglomerate is tens of U0 in magnitude
-    assert math.isfinite(r["dU_over_U0"])
-    assert 3.0 < r["rg_largest_over_rpc"] < 4.5 or r["largest_fragment"] < 50
-    # 20 us after launch the agglomerate is whole: D_f is seed 1's own 2.86 (README, Agglomerates)
-    if r["largest_fragment"] == 50:
-        assert r["df_largest"] == pytest.approx(2.86, abs=0.02)
+    base = {"charged": 1, "kappa_p": 1, "tmax": 2e-5, "dump_every": 2000}
+    run_deck(INPUTS / "impact.lmp", {**base, "gap0": 1e-5}, tmp_path / "whole", progress=False)
+    s = impact_stats.ImpactStats(tmp_path / "whole")
+    r = s.run().results
+    assert s.n_agg == [1] * len(s.n_agg) and r["theta_fr"] == 0.0 and r["largest_fragment"] == 50
+    assert r["rg_largest_over_rpc"] == pytest.approx(3.584, abs=0.005)
+    assert r["df_largest"] == pytest.approx(2.86, abs=0.02)
+    # the agglomerate of seed 1 has 71 contacts, 25 positive and 25 negative particles
+    assert s.n_id[0] + s.n_op[0] == 71 and (s.charges > 0).sum() == 25
+    # free flight restructures it only slightly: U_inter moves by a few per cent of U0
+    assert abs(r["dU_over_U0"]) < 0.2
+
+    run_deck(INPUTS / "impact.lmp", {**base, "gap0": 1e-6}, tmp_path / "hit", progress=False)
+    s = impact_stats.ImpactStats(tmp_path / "hit")
+    r = s.run().results
+    assert s.n_agg[0] == 1 and r["n_agg"] == s.n_agg[-1] > 5 and r["n_agg_max"] == max(s.n_agg)
+    assert r["theta_fr"] == pytest.approx((r["n_agg"] - 1) / 49, rel=1e-12)
+    assert r["largest_fragment"] < 50

@@ -2,6 +2,7 @@
 import json
 import shutil
 
+import numpy as np
 import pytest
 
 from lammps_plugin import sweep
@@ -54,7 +55,8 @@ def test_two_run_sweep_on_a_dask_local_cluster(tmp_path):
     s["grid"] = {"vim": [0.15], "rot": [0, 1]}
     rows, agg = sweep.run_sweep(s, workers=2, scheduler="local", progress=False)
     assert sorted(r["rot"] for r in rows) == ["0", "1"]
-    assert agg[0]["n_runs"] == 2 and 0.0 <= agg[0]["theta_fr_mean"] <= 1.0
+    assert agg[0]["n_runs"] == 2
+    assert agg[0]["theta_fr_mean"] == pytest.approx(np.mean([float(r["theta_fr"]) for r in rows]), rel=1e-12)
     assert (tmp_path / "sw" / "theta_fr.csv").exists()
 
 
