@@ -64,6 +64,8 @@ class ImpactStats:
 
     def _prepare(self):
         s = json.loads((self.run_dir / "summary.json").read_text())
+        if s.get("status") == "failed":
+            raise ValueError(f"run folder {self.run_dir} holds a failed run ({s.get('error')}); not analysed")
         self.summary, v = s, s["variables"]
         self.n = s["natoms"]
         self.rp, self.rpc = float(v["rp"]), float(v["rp"]) + float(v["dbl"])

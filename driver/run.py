@@ -37,6 +37,7 @@ def parse(argv):
                         "each; 0 = never; default 10)")
     p.add_argument("--resume", action="store_true",
                    help="continue the killed run in --out from its last checkpoint")
+    p.add_argument("--debug", action="store_true", help="show the traceback of a failed run")
     return p.parse_args(argv)
 
 
@@ -62,6 +63,12 @@ def main(argv=None) -> int:
     except DeckError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:  # the run started and failed: one line, the folder says so too
+        if args.debug:
+            raise
+        where = getattr(exc, "run_dir", None)
+        print(f"error: the run failed: {exc}" + (f" (run folder: {where})" if where else ""), file=sys.stderr)
+        return 1
     s = res.summary
     print(f"{deck.name}: {s['steps']} steps, {s['physical_time_s']:.4g} s physical, "
           f"{s['wall_time_s']:.1f} s wall ({s['us_per_step'] or 0:.2f} us/step)")

@@ -46,11 +46,23 @@ def main(argv=None):
     p.add_argument("--fig6-vim", type=float, default=0.2, help="v_im of the N_agg(t) plot (Fig. 6) [m/s]")
     p.add_argument("--dry-run", action="store_true", help="list the runs and exit")
     a = p.parse_args(argv)
-    from lammps_plugin.sweep import expand, plot, plot_nagg, run_sweep
+    from lammps_plugin.sweep import plot, plot_nagg, run_sweep, validate
 
-    spec = json.loads(Path(a.sweep).read_text())
+    try:
+        spec = json.loads(Path(a.sweep).read_text())
+        jobs = validate(spec)
+    except OSError as exc:
+        print(f"error: sweep file {a.sweep}: {exc.strerror}", file=sys.stderr)
+        return 2
+    except json.JSONDecodeError as exc:
+        print(f"error: sweep file {a.sweep}: not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
+              file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if a.dry_run:
-        for j in expand(spec):
+        for j in jobs:
             print(j["name"], j["variables"])
         return 0
     rows, agg = run_sweep(spec, a.workers, a.scheduler)

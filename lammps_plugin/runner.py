@@ -48,7 +48,8 @@ RANGES = {
     "charged": (lambda x: x in (0, 1), "0 or 1"),
     "kappa_p": (lambda x: x > 0, "> 0"),
     "kappa_0": (lambda x: x > 0, "> 0"),
-    "npatch": (lambda x: x >= 2 and x == int(x), "an integer >= 2"),
+    "npatch": (lambda x: x == int(x) and x >= 32 and 2 * round(math.sqrt(x / 2)) ** 2 == x,
+               "2 (L+1)^2 with L >= 3 (the spectral grid): 32, 50, 72, 98, 128, 162, 200, ..., 392, ..."),
     "gmres_tol": (lambda x: 0 < x < 1, "in (0, 1)"),
     "bem_every": (lambda x: x >= 1 and x == int(x), "an integer >= 1"),
     "bem_adapt": (lambda x: 0 <= x <= 0.1, "in [0, 0.1]"),
@@ -202,6 +203,34 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
 
     out_dir = Path(out_dir).resolve() if out_dir else _new_run_dir(deck.stem)
     out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        return _run_in(out_dir, deck, values, variables, plugin, progress, chunks, allow_large_dt, keep_open,
+                       inputs_dir, setup_hook, checkpoint_every, resume, checkpoint)
+    except Exception as exc:  # the folder says it failed (summary and name); the error goes on up
+        exc.run_dir = out_dir if resume else _mark_failed(out_dir, deck, values, variables, exc)
+        raise
+
+
+def _mark_failed(out_dir: Path, deck: Path, values: dict, variables: dict, exc: Exception) -> Path:
+    """Write ``summary.json`` with ``"status": "failed"`` and the error, and rename the folder
+    to ``<name>.failed`` (an earlier one of that name is replaced); returns the new path."""
+    import shutil
+
+    summary = {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "deck": str(deck),
+               "variables": values, "overrides": variables}
+    try:
+        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        failed = out_dir.with_name(out_dir.name + ".failed")
+        if failed.exists():
+            shutil.rmtree(failed)
+        os.replace(out_dir, failed)
+        return failed
+    except OSError:
+        return out_dir
+
+
+def _run_in(out_dir, deck, values, variables, plugin, progress, chunks, allow_large_dt, keep_open, inputs_dir,
+            setup_hook, checkpoint_every, resume, checkpoint) -> RunResult:
     cwd = os.getcwd()
     os.chdir(out_dir)
     t0 = time.perf_counter()
@@ -406,6 +435,7 @@ def _check_setup(lmp, values: dict, allow_large_dt: bool) -> None:
 def _summary(lmp, deck: Path, values: dict, overrides: dict, steps: int, wall: float) -> dict:
     dt = float(lmp.extract_global("dt"))
     return {
+        "status": "ok",
         "deck": str(deck),
         "variables": values,
         "overrides": overrides,

@@ -98,14 +98,53 @@ def write_csv(path, rows: list[dict]):
         w.writerows(rows)
 
 
+def validate(spec: dict) -> list[dict]:
+    """Check a sweep description before anything runs; return its jobs (:func:`expand`).
+
+    Raises ValueError with one line naming the problem: a missing key, a deck that does not
+    exist, a variable the deck does not accept (a typo), an axis of the grid with no values,
+    or a run's value out of its allowed range (:data:`lammps_plugin.runner.RANGES`)."""
+    from .runner import CONTACT_MODELS, RANGES, deck_variables
+
+    if not isinstance(spec, dict):
+        raise ValueError("sweep file: the top level must be an object with deck, out, cases, grid")
+    jobs = expand(spec)
+    deck = Path(spec["deck"]) if Path(spec["deck"]).is_absolute() else ROOT / spec["deck"]
+    if not deck.exists():
+        raise ValueError(f"sweep file: deck {spec['deck']} does not exist ({deck})")
+    if not isinstance(spec["cases"], dict) or not spec["cases"]:
+        raise ValueError("sweep file: 'cases' must name at least one case, e.g. {\"neutral\": {\"charged\": 0}}")
+    for axis, values in spec["grid"].items():
+        if not isinstance(values, list) or not values:
+            raise ValueError(f"sweep file: grid axis {axis!r} has no values (a list of at least one)")
+    accepted = deck_variables(deck)
+    for j in jobs:
+        unknown = sorted(set(j["variables"]) - set(accepted) - {"inputs"})
+        if unknown:
+            raise ValueError(f"sweep file: unknown variable(s) {unknown} for deck {deck.name} (run {j['name']}); "
+                             f"it accepts: {', '.join(sorted(accepted))}")
+        for name, raw in j["variables"].items():
+            if name == "contact" and raw not in CONTACT_MODELS:
+                raise ValueError(f"sweep file: contact = {raw!r} (run {j['name']}); allowed: marshall, lammps")
+            if name in RANGES:
+                test, allowed = RANGES[name]
+                try:
+                    ok = test(float(raw))
+                except (TypeError, ValueError):
+                    ok = False
+                if not ok:
+                    raise ValueError(f"sweep file: {name} = {raw!r} (run {j['name']}) is out of range; allowed: {allowed}")
+    return jobs
+
+
 def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progress: bool = True):
     """Run (or finish) a sweep; return (rows, aggregate)."""
     from tqdm import tqdm
 
+    jobs = validate(spec)
     deck = str((ROOT / spec["deck"]).resolve()) if not Path(spec["deck"]).is_absolute() else spec["deck"]
     out = Path(spec["out"]) if Path(spec["out"]).is_absolute() else ROOT / spec["out"]
     out.mkdir(parents=True, exist_ok=True)
-    jobs = expand(spec)
     if scheduler:
         from dask.distributed import Client, LocalCluster
 

@@ -123,3 +123,30 @@ def test_deck_itself_rejects_bad_orientation(tmp_path):
             L.file(str(INPUTS_DIR / "impact.lmp"))
     finally:
         L.close()
+
+
+def test_a_failed_run_says_so(tmp_path):
+    """A run that breaks the double-shell model (huge charges: patch shells intersect) ends in one
+    error line (exit 1); its folder is renamed <out>.failed with a summary saying why, and the
+    analysis refuses it.  A bad npatch is refused before anything runs (exit 2)."""
+    import sys as _sys
+
+    _sys.path.insert(0, str(ROOT / "analysis"))
+    import impact_stats
+
+    run = [sys.executable, str(ROOT / "driver" / "run.py"), "-var", "charged", "1", "--no-progress"]
+    out = subprocess.run(run + ["-var", "sigma0", "1e-2", "-var", "tmax", "1e-5", "--out", str(tmp_path / "big")],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert out.stderr.strip().startswith("error: the run failed: step") and "patch shells of atoms" in out.stderr
+    failed = tmp_path / "big.failed"
+    assert failed.is_dir() and not (tmp_path / "big").exists()
+    s = json.loads((failed / "summary.json").read_text())
+    assert s["status"] == "failed" and "PatchIntersectionError" in s["error"]
+    with pytest.raises(ValueError, match="holds a failed run"):
+        impact_stats.ImpactStats(failed).run()
+    out = subprocess.run(run + ["-var", "kappa_p", "4", "-var", "npatch", "100", "--out", str(tmp_path / "np")],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.strip() == ("error: npatch: value '100' is out of range; allowed: 2 (L+1)^2 with L >= 3 "
+                                  "(the spectral grid): 32, 50, 72, 98, 128, 162, 200, ..., 392, ...")

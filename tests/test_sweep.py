@@ -77,3 +77,30 @@ def test_aggregate_means_stds_and_delta_theta():
     assert agg["kp10"]["delta_theta_fr"] == pytest.approx(0.6 - 0.3)
     assert agg["kp10"]["dU_over_U0_mean"] == pytest.approx(-4.0) and agg["kp10"]["dU_over_U0_std"] == pytest.approx(1.0)
     assert agg["kp10"]["f_C_op_mean"] == pytest.approx(0.2)
+
+
+@pytest.mark.parametrize("text, message", [
+    ('{"deck": "inputs/impact.lmp", "out": "x", "cases": {"n": {"charged": 0}}, "grid": {"vim": [0.1], "rott": [0]}}',
+     "error: sweep file: unknown variable(s) ['rott'] for deck impact.lmp"),
+    ('{"deck": "inputs/impact.lmp", "out": "x", "cases": {"n": {"charged": 0}}, "grid": {"vim": []}}',
+     "error: sweep file: grid axis 'vim' has no values"),
+    ('{"deck": "inputs/nope.lmp", "out": "x", "cases": {"n": {}}, "grid": {"vim": [0.1]}}',
+     "error: sweep file: deck inputs/nope.lmp does not exist"),
+    ('{"deck": "inputs/impact.lmp", "out": "x" "cases"', "not valid JSON: Expecting ',' delimiter at line 1"),
+    ('{"deck": "inputs/impact.lmp", "out": "x", "cases": {"n": {"contact": "hertz"}}, "grid": {"vim": [0.1]}}',
+     "error: sweep file: contact = 'hertz'"),
+    ('{"deck": "inputs/impact.lmp", "out": "x", "cases": {"n": {}}, "grid": {"vim": [-1]}}',
+     "error: sweep file: vim = -1 (run n__vim-1) is out of range; allowed: > 0 m/s"),
+])
+def test_bad_sweep_files_give_one_error_line(tmp_path, text, message):
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    f = tmp_path / "s.json"
+    f.write_text(text)
+    out = subprocess.run([sys.executable, str(ROOT / "driver" / "sweep.py"), str(f), "--dry-run"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and message in out.stderr
