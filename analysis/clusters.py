@@ -6,9 +6,9 @@
 Reads ``contacts.dump`` (the per-pair local dump of ``inputs/impact.lmp``) frame by
 frame.  Rule: particles i and j are bonded at a frame iff LAMMPS carries a JKR
 contact between them, i.e. the pair row has a non-zero normal or tangential force
-(LAMMPS keeps a contact from first touch until the surfaces separate by
-``9^(-1/3) delta_C``; non-contacting pairs are either not listed or listed with all forces
-exactly zero).  Clusters are the connected components of the bond graph
+(a contact lives from first touch until the surfaces separate by ``delta_C`` with the
+plugin's ``pair_style marshall``, by ``9^(-1/3) delta_C`` with LAMMPS's ``granular jkr``;
+non-contacting pairs are either not listed or listed with all forces exactly zero).  Clusters are the connected components of the bond graph
 (scipy.sparse.csgraph), isolated particles included.  ``Theta_fr = (N_agg - 1)/(N_p - 1)``
 is taken at the last frame ("final state" = end of the run; see ``--settle``).
 """
