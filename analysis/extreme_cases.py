@@ -125,16 +125,18 @@ def _max_overlap(run: Path) -> float:
 
 
 def _collision_dt_case(d: Path, frac: float):
-    """Restitution of a 0.25 m/s pair collision with dt = frac * tau_C, against the ODE of the model."""
+    """Restitution of a 0.25 m/s pair collision with dt = frac * tau_C (the plugin, the default
+    contact model), against Marshall's model integrated by the ODE."""
     from lammps_plugin import calibration, collision
     from lammps_plugin.runner import collision_time
 
     params = dict(rp=10e-6, dbl=0.3e-6, rho=2500.0, E=1e10, nu=0.33)
     tau = collision_time(0.25, params)
     dt = frac * tau
-    e = calibration.lammps_collision(0.25, "pair", d / f"dt{frac}", dtC=dt)[0]
-    (pair, _), _ = calibration.pairs(dict(params, e_rest=0.7, gamma=0.01))
-    e_ode = collision.restitution(0.25, pair, "velocity", 2.1691e-05, "lammps")
+    e = calibration.lammps_collision(0.25, "pair", d / f"dt{frac}", dtC=dt, contact="marshall")[0]
+    table = dict(params, e_rest=0.7, gamma=0.01)
+    (pair, _), _ = calibration.pairs(table)
+    e_ode = collision.restitution(0.25, pair, "marshall", calibration.marshall_alpha(table), "marshall")
     return dict(case=f"time step {100 * frac:g} % of τ_C (pair collision, 0.25 m/s)",
                 outcome=f"e = {e:.4f} (ODE of the same model {e_ode:.4f}); needs --allow-large-dt above 2 %",
                 iterations="-", error=f"{abs(e - e_ode):.1e}", time="-", ok=bool(np.isfinite(e)))
@@ -149,7 +151,7 @@ def _gamma_case(d: Path):
     (pair, _), _ = calibration.pairs(p)
     vs_l = collision.sticking_velocity(pair, "velocity", eta_pp, "lammps")
     vs_m = collision.sticking_velocity(pair, "marshall", alpha)
-    return dict(case="γ = 100 mJ/m² (driver refits the damping)",
+    return dict(case="γ = 100 mJ/m², contact lammps (driver refits its damping)",
                 outcome=f"η_pp = {eta_pp:.3g} kg/s; sticking velocity {vs_l:.3f} m/s (Marshall {vs_m:.3f})",
                 iterations="-", error=f"{abs(vs_l - vs_m) / vs_m:.1e}", time=f"{time.perf_counter() - t0:.1f} s",
                 ok=abs(vs_l - vs_m) / vs_m < 0.2)
