@@ -167,6 +167,17 @@ def sorted_positions(x, tag, order, ids, pos):
 
 
 @njit(cache=True)
+def gather_and_hold(x, tag, order, ids, pos, pos_last, forces_last, inv_d2, labels, R, eps, min_distance, f):
+    """A held-forces callback in one call: :func:`sorted_positions`, then (unless the closest
+    pair is nearer than ``min_distance`` or LAMMPS reordered its atoms: i = -2)
+    :func:`update_rule.hold`.  Returns (i, j, d, m)."""
+    i, j, d = sorted_positions(x, tag, order, ids, pos)
+    if i == -2 or d < min_distance:
+        return i, j, d, np.inf
+    return i, j, d, update_rule.hold(pos, pos_last, forces_last, inv_d2, labels, R, eps, order, f)
+
+
+@njit(cache=True)
 def scatter_rows(src, order, dst):
     """dst[order[k]] = src[k] (forces by id back into LAMMPS's local order)."""
     for k in range(src.shape[0]):
@@ -297,12 +308,30 @@ class Coupling:
             if status == -4:
                 raise FloatingPointError(f"step {ntimestep}: non-finite electrostatic forces")
             self.last_energy = energy
-            self.lmp.lib.lammps_fix_external_set_energy_global(self.lmp.lmp, self._fix_id_c, energy)
+            self._set_energy(self.lmp.lmp, self._fix_id_c, energy)
             self.n_updates += 1
         except Exception as exc:
             self._fail(exc, f)
         finally:
             self.bem_time_s += time.perf_counter() - t0
+
+    def _gather(self, ntimestep, nlocal, tag, x, f, holding):
+        """Positions by id into ``self._pos``, the closest pair, and with ``holding`` the
+        adaptive rule's measure m (forces written into ``f`` if held): one numba call.
+        Returns (i, j, d, m); rebuilds the id order once if LAMMPS reordered its atoms."""
+        for attempt in range(2):
+            if holding:
+                i, j, d, m = gather_and_hold(x, tag, self._order, self.ids, self._pos, self.last_positions,
+                                             self.last_forces, self._pair_scales, self.last_fragments,
+                                             self._rotations, self.settings.adapt, 2.0 * self.settings.rp, f)
+            else:
+                i, j, d = sorted_positions(x, tag, self._order, self.ids, self._pos)
+                m = np.inf
+            if i != -2:
+                return i, j, d, m
+            self._order = np.ascontiguousarray(np.argsort(np.asarray(tag[:nlocal])), dtype=np.int64)
+        raise RuntimeError(f"step {ntimestep}: the local atoms are not the attached ones "
+                           "(the BEM coupling needs every atom on one rank)")
 
     def raw_callback(self, caller, ntimestep, nlocal, tag_p, x_p, f_p):
         """What LAMMPS calls (through ctypes, with raw pointers): numpy views of ``tag``, ``x``
@@ -337,25 +366,18 @@ class Coupling:
                 raise RuntimeError(f"step {ntimestep}: {nlocal} local atoms, {len(self.ids)} attached "
                                    "(atoms lost, or LAMMPS on several ranks)")
             pos = self._pos
-            i, j, d = sorted_positions(x, tag, self._order, self.ids, pos)
-            if i == -2:                                    # LAMMPS reordered its atoms
-                self._order = np.ascontiguousarray(np.argsort(np.asarray(tag[:nlocal])), dtype=np.int64)
-                i, j, d = sorted_positions(x, tag, self._order, self.ids, pos)
-                if i == -2:
-                    raise RuntimeError(f"step {ntimestep}: the local atoms are not the attached ones "
-                                       "(the BEM coupling needs every atom on one rank)")
-            order = self._order
+            adapt = self.settings.adapt
+            holding = adapt > 0.0 and self.last_forces is not None and nlocal > 1
+            i, j, d, m = self._gather(ntimestep, nlocal, tag, x, f, holding)
             if d < 2.0 * self.settings.rp:
                 self._intersection(ntimestep, i, j, d)
-            adapt = self.settings.adapt
-            if adapt > 0.0 and self.last_forces is not None and nlocal > 1:
-                m = update_rule.hold(pos, self.last_positions, self.last_forces, self._pair_scales,
-                                     self.last_fragments, self._rotations, adapt, order, f)
+            if holding:
                 if m < adapt:                              # nothing deformed enough: forces held
                     self.n_skipped += 1
                     return
                 if self.solver is not None:               # start GMRES from the turned solution
                     self.solver.rotate_warm_start(self._rotations[self.last_fragments])
+            order = self._order
             forces, energy = self.compute(pos)
             if not math.isfinite(energy) or not np.all(np.isfinite(forces)):
                 raise FloatingPointError(f"step {ntimestep}: non-finite electrostatic forces")
@@ -363,7 +385,7 @@ class Coupling:
             self.last_energy = energy
             # the C library call (the fix id was checked at attach): the Python wrapper's
             # argument checks cost more than the Coulomb forces themselves
-            self.lmp.lib.lammps_fix_external_set_energy_global(self.lmp.lmp, self._fix_id_c, energy)
+            self._set_energy(self.lmp.lmp, self._fix_id_c, energy)
             self.n_updates += 1
             if adapt > 0.0:
                 self.last_forces = forces
@@ -395,6 +417,12 @@ class Coupling:
     @cached_property
     def _fix_id_c(self) -> bytes:
         return self.fix_id.encode()
+
+    @cached_property
+    def _set_energy(self):
+        """lammps_fix_external_set_energy_global of the C library (the fix id was checked at
+        attach): the Python wrapper's argument checks cost more than the Coulomb forces."""
+        return self.lmp.lib.lammps_fix_external_set_energy_global
 
     @cached_property
     def _radii(self) -> np.ndarray:
