@@ -356,7 +356,8 @@ class Coupling:
 
     def __call__(self, caller, ntimestep, nlocal, tag, x, f):
         # Runs every bem_every steps (1.7 M times in a full impact): one numba call gathers
-        # the positions by id and finds the closest pair, one holds or writes the forces.
+        # the positions by id, finds the closest pair and, with the adaptive rule, holds the
+        # forces (the common case); otherwise the BEM solves and the forces are written.
         if self.error is not None:
             f[:] = 0.0
             return
