@@ -33,7 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import clusters  # noqa: E402
 
-EPS0 = 8.8541878128e-12
+from lammps_plugin.constants import EPS0  # noqa: E402
 DF_MIN_PARTICLES = 10   # a mass-radius fit needs a ball that holds several particles
 
 

@@ -16,7 +16,7 @@ import time
 import numpy as np
 from scipy.spatial import ConvexHull
 
-EPS0 = 8.8541878128e-12
+from lammps_plugin.constants import EPS0  # noqa: E402
 
 
 def sphere_mesh(n_patches: int):

@@ -51,7 +51,7 @@ from numba import njit
 from . import update_rule
 from .charges import exponential_surface_charges, net_charges
 
-EPS0 = 8.8541878128e-12  # vacuum permittivity [F/m]
+from .constants import EPS0  # noqa: E402  vacuum permittivity [F/m]
 
 
 class PatchIntersectionError(RuntimeError):

@@ -59,7 +59,7 @@ import numpy as np
 from . import kernels
 from .mesh import SphereGrid, sphere_grid
 
-EPS0 = 8.8541878128e-12  # F/m
+from ..constants import EPS0  # noqa: E402  vacuum permittivity [F/m]
 
 
 def rnear_factor(L: int, tol: float) -> float:

@@ -130,7 +130,7 @@ __all__ = [
     "irregular_solid_harmonics",
 ]
 
-EPS0 = 8.8541878128e-12  # vacuum permittivity [F/m]
+from ..constants import EPS0  # noqa: E402  vacuum permittivity [F/m]
 
 #: L schedule used when ``lmax=None`` (general N-sphere solver).
 _SCHEDULE_GENERAL = (4, 6, 8, 10, 12, 14, 16, 20, 24, 28, 32, 40, 48, 56, 64, 72, 80)
