@@ -46,7 +46,7 @@ def main(argv=None):
     p.add_argument("--fig6-vim", type=float, default=0.2, help="v_im of the N_agg(t) plot (Fig. 6) [m/s]")
     p.add_argument("--dry-run", action="store_true", help="list the runs and exit")
     a = p.parse_args(argv)
-    from lammps_plugin.sweep import plot, plot_nagg, run_sweep, validate
+    from lammps_plugin.sweep import failed_runs, plot, plot_nagg, run_sweep, validate
 
     try:
         spec = json.loads(Path(a.sweep).read_text())
@@ -78,7 +78,10 @@ def main(argv=None):
         paths = plot(agg, out)
         f6 = plot_nagg(out, a.fig6_vim)
         print("plots:", ", ".join(str(p) for p in paths + ([f6] if f6 else [])))
-    return 0
+    failed = failed_runs(out)
+    for r in failed:
+        print(f"error: run {r['name']} failed, not counted: {r['error']}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -49,11 +49,15 @@ def run_one(deck: str, out: str, job: dict) -> dict:
             shutil.rmtree(partial)
         if final.exists():
             shutil.rmtree(final)
-        run_deck(Path(deck), job["variables"], partial, progress=False, checkpoint_every=0)
+        try:
+            run_deck(Path(deck), job["variables"], partial, progress=False, checkpoint_every=0)
+        except Exception as exc:  # never counted: a row that says so (its folder is <name>.partial.failed)
+            return {"case": job["case"], "name": job["name"], "status": "failed",
+                    "error": f"{type(exc).__name__}: {exc}", **job["variables"]}
         partial.rename(final)
     st = impact_stats.ImpactStats(final).run()
     row = st.results
-    row.update(case=job["case"], name=job["name"], wall_time_s=st.summary["wall_time_s"],
+    row.update(case=job["case"], name=job["name"], status="ok", wall_time_s=st.summary["wall_time_s"],
                steps=st.summary["steps"], n_bem_updates=st.summary.get("n_bem_updates", 0))
     return row
 
@@ -160,10 +164,20 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
         with ProcessPoolExecutor(max(1, workers)) as ex:
             rows = list(tqdm(ex.map(run_one, [deck] * len(jobs), [str(out)] * len(jobs), jobs),
                              total=len(jobs), desc="runs", disable=not progress))
-    agg = aggregate(rows)
+    ok = [r for r in rows if r.get("status") != "failed"]
+    agg = aggregate(ok)
     write_csv(out / "results.csv", rows)
     write_csv(out / "theta_fr.csv", agg)
-    return rows, agg
+    return ok, agg
+
+
+def failed_runs(out) -> list[dict]:
+    """Rows of ``results.csv`` whose run failed (status column), for reporting."""
+    path = Path(out) / "results.csv"
+    if not path.exists():
+        return []
+    with open(path) as fh:
+        return [r for r in csv.DictReader(fh) if r.get("status") == "failed"]
 
 
 def _label(case: str) -> str:

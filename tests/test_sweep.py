@@ -104,3 +104,27 @@ def test_bad_sweep_files_give_one_error_line(tmp_path, text, message):
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1 and message in out.stderr
+
+
+def test_a_failed_run_is_reported_and_not_counted(tmp_path):
+    """One run of the sweep breaks the double-shell model (huge charges): the sweep goes on, its
+    row says failed with the reason, the aggregate counts only the good runs, the CLI exits 1."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    spec = {"deck": "inputs/impact.lmp", "out": str(tmp_path / "sw"), "fixed": dict(TINY),
+            "cases": {"neutral": {"charged": 0}, "kp1": {"charged": 1, "kappa_p": 1, "sigma0": 1e-2}},
+            "grid": {"vim": [0.2]}}
+    f = tmp_path / "s.json"
+    f.write_text(json.dumps(spec))
+    out = subprocess.run([sys.executable, str(ROOT / "driver" / "sweep.py"), str(f), "--workers", "1"],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert "error: run kp1__vim0.2 failed, not counted: PatchIntersectionError" in out.stderr
+    rows = sweep.failed_runs(tmp_path / "sw")
+    assert [r["name"] for r in rows] == ["kp1__vim0.2"]
+    assert (tmp_path / "sw" / "kp1__vim0.2.partial.failed" / "summary.json").exists()
+    agg = (tmp_path / "sw" / "theta_fr.csv").read_text().splitlines()
+    assert len(agg) == 2 and ",neutral," in agg[1]
