@@ -25,7 +25,8 @@ from scipy.sparse.csgraph import connected_components
 
 
 def read_local_dump(path):
-    """Yield ``(step, columns, rows)`` for each frame of a LAMMPS local dump."""
+    """Yield ``(step, columns, rows)`` for each frame of a LAMMPS text dump (local or per-atom:
+    same layout, ``NUMBER OF ENTRIES``/``ATOMS``)."""
     with open(path) as fh:
         lines = iter(fh)
         for line in lines:

@@ -26,20 +26,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def atom_frames(path: Path):
-    """Yield (step, columns, rows sorted by id) of a LAMMPS text dump."""
-    with open(path) as fh:
-        lines = iter(fh)
-        for line in lines:
-            if not line.startswith("ITEM: TIMESTEP"):
-                continue
-            step = int(next(lines))
-            next(lines)
-            n = int(next(lines))
-            for _ in range(4):
-                next(lines)
-            cols = next(lines).split()[2:]
-            rows = np.array([next(lines).split() for _ in range(n)], dtype=float).reshape(n, len(cols))
-            yield step, cols, rows[np.argsort(rows[:, cols.index("id")])]
+    """Yield (step, columns, rows sorted by id) of a LAMMPS text dump (per-atom dumps have the
+    layout of the local dumps clusters.read_local_dump reads)."""
+    import clusters
+
+    for step, cols, rows in clusters.read_local_dump(path):
+        yield step, cols, rows[np.argsort(rows[:, cols.index("id")])]
 
 
 class Snapshots:

@@ -59,65 +59,24 @@ class PatchIntersectionError(RuntimeError):
 
 
 @njit(cache=True)
-def coulomb_forces(x, q, kappa_0):
-    """Exact forces [N] and interaction energy [J] of uniformly charged spheres with kappa_p = kappa_0.
+def coulomb_pairs(x, q, kappa_0):
+    """Exact forces [N], interaction energy [J] of uniformly charged spheres with kappa_p = kappa_0,
+    and the closest pair (i, j, distance [m]), each pair visited once.
 
     F_i = sum_j q_i q_j (x_i - x_j) / (4 pi eps0 kappa_0 |x_i - x_j|^3);
     U_inter = sum_{i<j} q_i q_j / (4 pi eps0 kappa_0 |x_i - x_j|)  (Eq. D3 for point charges).
-    """
+    Serial: a thread launch costs more than N = 50 spheres' pairs."""
     n = x.shape[0]
-    f = np.zeros((n, 3))
-    e = np.zeros(n)
-    c = 1.0 / (4.0 * math.pi * EPS0 * kappa_0)
-    for i in range(n):  # serial: a thread launch costs more than N = 50 pairs
-        fx = fy = fz = 0.0
-        ei = 0.0
-        for j in range(n):
-            if j == i:
-                continue
-            dx = x[i, 0] - x[j, 0]
-            dy = x[i, 1] - x[j, 1]
-            dz = x[i, 2] - x[j, 2]
-            r2 = dx * dx + dy * dy + dz * dz
-            r = math.sqrt(r2)
-            s = c * q[i] * q[j] / (r2 * r)
-            fx += s * dx
-            fy += s * dy
-            fz += s * dz
-            ei += c * q[i] * q[j] / r
-        f[i, 0] = fx
-        f[i, 1] = fy
-        f[i, 2] = fz
-        e[i] = 0.5 * ei
-    return f, e.sum()
-
-
-@njit(cache=True)
-def coulomb_update(x, tag, order, ids, q, kappa_0, min_distance, pos, f):
-    """The whole Coulomb-mode callback in one call: gather positions by id, pairwise Coulomb
-    forces (as :func:`coulomb_forces`, each pair once), write them into LAMMPS's array ``f``.
-
-    Returns (status, i, j, d, U_inter): status 0 = done; -2 = LAMMPS reordered its atoms (the
-    caller rebuilds ``order``); -3 = the closest pair (i, j) at distance d [m] is nearer than
-    ``min_distance`` (patch shells intersect); -4 = a non-finite force (nothing written)."""
-    n = ids.shape[0]
-    for k in range(n):
-        o = order[k]
-        if tag[o] != ids[k]:
-            return -2, -1, -1, 0.0, 0.0
-        pos[k, 0] = x[o, 0]
-        pos[k, 1] = x[o, 1]
-        pos[k, 2] = x[o, 2]
-    c = 1.0 / (4.0 * math.pi * EPS0 * kappa_0)
     frc = np.zeros((n, 3))
+    c = 1.0 / (4.0 * math.pi * EPS0 * kappa_0)
     energy = 0.0
     best = np.inf
     bi = bj = -1
     for i in range(n):
         for j in range(i + 1, n):
-            dx = pos[i, 0] - pos[j, 0]
-            dy = pos[i, 1] - pos[j, 1]
-            dz = pos[i, 2] - pos[j, 2]
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] - x[j, 2]
             r2 = dx * dx + dy * dy + dz * dz
             r = math.sqrt(r2)
             if r < best:
@@ -131,37 +90,56 @@ def coulomb_update(x, tag, order, ids, q, kappa_0, min_distance, pos, f):
             frc[j, 1] -= s * dy
             frc[j, 2] -= s * dz
             energy += qq / r
+    return frc, energy, bi, bj, best
+
+
+@njit(cache=True)
+def coulomb_forces(x, q, kappa_0):
+    """(forces [N], U_inter [J]) of :func:`coulomb_pairs`."""
+    frc, energy, _, _, _ = coulomb_pairs(x, q, kappa_0)
+    return frc, energy
+
+
+@njit(cache=True)
+def gather(x, tag, order, ids, pos):
+    """pos[k] = x[order[k]] (positions by atom id); False if tag[order[k]] != ids[k] for some k
+    (LAMMPS reordered its atoms: the caller rebuilds ``order``)."""
+    for k in range(ids.shape[0]):
+        o = order[k]
+        if tag[o] != ids[k]:
+            return False
+        pos[k, 0] = x[o, 0]
+        pos[k, 1] = x[o, 1]
+        pos[k, 2] = x[o, 2]
+    return True
+
+
+@njit(cache=True)
+def coulomb_update(x, tag, order, ids, q, kappa_0, min_distance, pos, f):
+    """The whole Coulomb-mode callback in one call: :func:`gather`, :func:`coulomb_pairs`,
+    the forces written into LAMMPS's array ``f`` (:func:`scatter_rows`).
+
+    Returns (status, i, j, d, U_inter): status 0 = done; -2 = LAMMPS reordered its atoms (the
+    caller rebuilds ``order``); -3 = the closest pair (i, j) at distance d [m] is nearer than
+    ``min_distance`` (patch shells intersect); -4 = a non-finite force (nothing written)."""
+    if not gather(x, tag, order, ids, pos):
+        return -2, -1, -1, 0.0, 0.0
+    frc, energy, bi, bj, best = coulomb_pairs(pos, q, kappa_0)
     if best < min_distance:
         return -3, bi, bj, best, 0.0
-    if not math.isfinite(energy):
+    if not math.isfinite(energy) or not np.all(np.isfinite(frc)):
         return -4, -1, -1, best, energy
-    for k in range(n):
-        for a in range(3):
-            if not math.isfinite(frc[k, a]):
-                return -4, -1, -1, best, energy
-    for k in range(n):
-        o = order[k]
-        f[o, 0] = frc[k, 0]
-        f[o, 1] = frc[k, 1]
-        f[o, 2] = frc[k, 2]
+    scatter_rows(frc, order, f)
     return 0, bi, bj, best, energy
 
 
 @njit(cache=True)
 def sorted_positions(x, tag, order, ids, pos):
-    """pos[k] = x[order[k]] (positions by atom id) and the closest pair (i, j, distance) [m].
-
-    Returns i = -2 if tag[order[k]] != ids[k] for some k (LAMMPS reordered its atoms:
-    the caller rebuilds ``order``)."""
-    n = ids.shape[0]
-    for k in range(n):
-        o = order[k]
-        if tag[o] != ids[k]:
-            return -2, -2, 0.0
-        pos[k, 0] = x[o, 0]
-        pos[k, 1] = x[o, 1]
-        pos[k, 2] = x[o, 2]
-    if n < 2:
+    """:func:`gather`, then the closest pair (i, j, distance) [m]; i = -2 if LAMMPS reordered
+    its atoms (the caller rebuilds ``order``)."""
+    if not gather(x, tag, order, ids, pos):
+        return -2, -2, 0.0
+    if ids.shape[0] < 2:
         return -1, -1, np.inf
     return closest_pair(pos)
 

@@ -194,37 +194,6 @@ def rigid_rotations(pos, pos_last, labels, ncomp):
 
 
 @njit(cache=True)
-def relative_motion(pos, pos_last, radii, rp, labels, R):
-    """m of the module docstring; pos, pos_last (N, 3) [m], radii (N,) [m], rp [m],
-    labels (N,) fragment of each sphere at the last solve, R (ncomp, 3, 3) their rotations."""
-    n = pos.shape[0]
-    worst2 = 0.0
-    for i in range(n):
-        for j in range(i + 1, n):
-            a0 = pos_last[i, 0] - pos_last[j, 0]
-            a1 = pos_last[i, 1] - pos_last[j, 1]
-            a2 = pos_last[i, 2] - pos_last[j, 2]
-            r0, r1, r2 = a0, a1, a2
-            if labels[i] == labels[j]:
-                c = labels[i]
-                r0 = R[c, 0, 0] * a0 + R[c, 0, 1] * a1 + R[c, 0, 2] * a2
-                r1 = R[c, 1, 0] * a0 + R[c, 1, 1] * a1 + R[c, 1, 2] * a2
-                r2 = R[c, 2, 0] * a0 + R[c, 2, 1] * a1 + R[c, 2, 2] * a2
-            b0 = pos[i, 0] - pos[j, 0] - r0
-            b1 = pos[i, 1] - pos[j, 1] - r1
-            b2 = pos[i, 2] - pos[j, 2] - r2
-            denom = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) - radii[i] - radii[j] + rp
-            if denom < 1e-3 * rp:
-                denom = 1e-3 * rp
-            # m^2 = |b|^2 / denom^2, compared cross-multiplied (no sqrt or division per pair)
-            b2 = b0 * b0 + b1 * b1 + b2 * b2
-            d2 = denom * denom
-            if b2 > worst2 * d2:
-                worst2 = b2 / d2
-    return np.sqrt(worst2)
-
-
-@njit(cache=True)
 def pair_scales(pos_last, radii, rp):
     """1/denom^2 of every pair i < j (row-major), denom = |x_i - x_j| - r_i - r_j + rp at the
     last solve (at least 1e-3 rp): the normalisation of m, fixed between solves [1/m^2]."""
@@ -245,12 +214,17 @@ def pair_scales(pos_last, radii, rp):
 
 
 @njit(cache=True)
-def hold(pos, pos_last, forces_last, inv_d2, labels, R, eps, order, f_out):
-    """One callback of the rule: fit the fragments' rotations into R (ncomp, 3, 3), measure
-    m (as :func:`relative_motion`, with the pair normalisation ``inv_d2`` of
-    :func:`pair_scales` computed once per solve), and if m < eps write the held forces
-    R_c(i) F_i^last [N] into f_out[order[i]] (LAMMPS's atom order).  Returns m."""
-    fit_rotations(pos, pos_last, labels, R)
+def relative_motion(pos, pos_last, radii, rp, labels, R):
+    """m of the module docstring; pos, pos_last (N, 3) [m], radii (N,) [m], rp [m],
+    labels (N,) fragment of each sphere at the last solve, R (ncomp, 3, 3) their rotations."""
+    return motion(pos, pos_last, pair_scales(pos_last, radii, rp), labels, R)
+
+
+@njit(cache=True)
+def motion(pos, pos_last, inv_d2, labels, R):
+    """m with the pair normalisation ``inv_d2`` of :func:`pair_scales` (computed once per
+    solve): max over pairs of |x_i - x_j - R_c (x_i^last - x_j^last)| / denom_ij, R_c the
+    fragment's rotation for pairs in one fragment, the identity otherwise."""
     n = pos.shape[0]
     worst2 = 0.0
     k = 0
@@ -273,9 +247,18 @@ def hold(pos, pos_last, forces_last, inv_d2, labels, R, eps, order, f_out):
             k += 1
             if m2 > worst2:
                 worst2 = m2
-    m = np.sqrt(worst2)
+    return np.sqrt(worst2)
+
+
+@njit(cache=True)
+def hold(pos, pos_last, forces_last, inv_d2, labels, R, eps, order, f_out):
+    """One callback of the rule: fit the fragments' rotations into R (ncomp, 3, 3), measure
+    m (:func:`motion`), and if m < eps write the held forces R_c(i) F_i^last [N] into
+    f_out[order[i]] (LAMMPS's atom order).  Returns m."""
+    fit_rotations(pos, pos_last, labels, R)
+    m = motion(pos, pos_last, inv_d2, labels, R)
     if m < eps:
-        for i in range(n):
+        for i in range(pos.shape[0]):
             c = labels[i]
             o = order[i]
             for a in range(3):

@@ -88,20 +88,28 @@ def test_undamped_collision_energy(tmp_path, pairs, target):
 # ---------------------------------------------------------------------------------------
 # single contacts driven by prescribed velocities (no integrator: the atoms do not move)
 
-def two_spheres(delta, contact_vars=(), wall=False):
-    """LAMMPS with two Table I spheres overlapping by ``delta`` along x (or one sphere on the
-    wall), no time integration; returns (lmp, r_pc)."""
+def marshall_lammps(variables=(), table1=True):
+    """A LAMMPS instance with the plugin loaded and, with ``table1``, the deck variables of
+    inputs/table1.lmp (``contact marshall``; ``variables`` = (name, value) overrides)."""
     from lammps_plugin import contact_plugin, new_lammps
 
     L = new_lammps()
     contact_plugin.load(L)
-    L.command(f"variable inputs index {INPUTS_DIR}")
-    L.command("variable contact index marshall")
-    for k, v in contact_vars:
-        L.command(f"variable {k} index {v}")
-    L.file(str(INPUTS_DIR / "table1.lmp"))
+    if table1:
+        L.command(f"variable inputs index {INPUTS_DIR}")
+        L.command("variable contact index marshall")
+        for k, v in variables:
+            L.command(f"variable {k} index {v}")
+        L.file(str(INPUTS_DIR / "table1.lmp"))
+    return L
+
+
+def two_spheres(delta, contact_vars=(), wall=False):
+    """LAMMPS with two Table I spheres overlapping by ``delta`` along x (or one sphere on the
+    wall), no time integration; returns (lmp, r_pc)."""
+    L = marshall_lammps(contact_vars)
     rpc = float(L.extract_variable("rpc"))
-    L.commands_string(f"""
+    L.commands_string("""
 units si
 atom_style sphere
 boundary m m m
@@ -274,14 +282,8 @@ def test_wall_is_the_pair_limit():
 def test_newton_third_law_and_angular_momentum():
     """In a 50-sphere agglomerate with random velocities and spins, the contact forces sum
     to zero and so do the torques about the origin (contact point at r_i - delta/2)."""
-    from lammps_plugin import contact_plugin, new_lammps
-
-    L = new_lammps()
-    contact_plugin.load(L)
+    L = marshall_lammps()
     try:
-        L.command(f"variable inputs index {INPUTS_DIR}")
-        L.command("variable contact index marshall")
-        L.file(str(INPUTS_DIR / "table1.lmp"))
         L.commands_string(f"""
 units si
 atom_style sphere
@@ -333,16 +335,13 @@ def test_relaxed_agglomerate_stays_at_rest(tmp_path):
 
 
 def test_bad_input_names_the_keyword():
-    from lammps_plugin import contact_plugin, new_lammps
-
     cases = [("pair_coeff * * E 1e10 nu 0.33 gamma 0.01 e 0.7 mu 0.3", "theta_crit is missing"),
              ("pair_coeff * * E 1e10 nu 0.33 gamma 0.01 e 1.5 mu 0.3 theta_crit 0.01", "e = 1.5 must be in (0, 1]"),
              ("pair_coeff * * E 1e10 nu 0.33 gamma 0.01 e 0.7 mu 0.3 theta_crit 0.01 stiff 2", "unknown keyword 'stiff'"),
              ("fix w all wall/marshall zplane 0.0 nu 0.7", "nu = 0.7 must be in (-1, 0.5)"),
              ("fix w all wall/marshall 0.0", "zplane")]
     for cmd, msg in cases:
-        L = new_lammps()
-        contact_plugin.load(L)
+        L = marshall_lammps(table1=False)
         try:
             L.commands_string("units si\natom_style sphere\nregion b block 0 1 0 1 0 1\ncreate_box 1 b\n"
                               "pair_style marshall")
@@ -352,11 +351,13 @@ def test_bad_input_names_the_keyword():
             L.close()
 
 
-def test_skin_must_hold_the_pull_off_distance():
+@pytest.mark.parametrize("cmd, msg", [("neighbor 1e-10 nsq", "neighbor skin"),          # skin < delta_C
+                                      ("set atom 1 diameter 0.0", "atom 1 has radius 0 m")])  # point particle
+def test_setup_checks_name_the_problem(cmd, msg):
     L, _ = two_spheres(0.0)
     try:
-        L.command("neighbor 1e-10 nsq")
-        with pytest.raises(Exception, match="neighbor skin"):
+        L.command(cmd)
+        with pytest.raises(Exception, match=msg):
             L.command("run 0")
     finally:
         L.close()
@@ -462,13 +463,3 @@ def test_unknown_contact_model_is_refused(tmp_path):
 
     with pytest.raises(DeckError, match="contact: value 'hertz' is not allowed; allowed: marshall, lammps"):
         run_deck(INPUTS_DIR / "impact.lmp", {"contact": "hertz", "tmax": 1e-7}, tmp_path, progress=False)
-
-
-def test_point_particles_are_refused():
-    L, _ = two_spheres(0.0)
-    try:
-        L.command("set atom 1 diameter 0.0")
-        with pytest.raises(Exception, match="atom 1 has radius 0 m"):
-            L.command("run 0")
-    finally:
-        L.close()

@@ -1,5 +1,4 @@
 """Per-run impact statistics: contact-sign counting (Eq. 32) and a real run read from its dumps."""
-import math
 import sys
 
 import numpy as np

@@ -4,8 +4,13 @@ import subprocess
 import sys
 
 
+def clean_env():
+    """The environment without the loader variables a user might have set."""
+    return {k: v for k, v in os.environ.items() if k not in ("LD_LIBRARY_PATH", "LD_PRELOAD")}
+
+
 def test_lammps_loads_without_ld_library_path():
-    env = {k: v for k, v in os.environ.items() if k not in ("LD_LIBRARY_PATH", "LD_PRELOAD")}
+    env = clean_env()
     code = ("import lammps_plugin as lp; L = lp.new_lammps(); "
             "print(L.version(), L.has_package('GRANULAR'), L.has_package('EXTRA-FIX'))")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
@@ -17,7 +22,7 @@ def test_lammps_loads_without_ld_library_path():
 
 def test_plain_import_fails_without_preload():
     """The problem the loader solves is real (guards against a no-op loader)."""
-    env = {k: v for k, v in os.environ.items() if k not in ("LD_LIBRARY_PATH", "LD_PRELOAD")}
+    env = clean_env()
     code = "import lammps; lammps.lammps(cmdargs=['-log','none','-screen','none'])"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode != 0 and "libmpi" in (out.stderr + out.stdout)
@@ -25,7 +30,7 @@ def test_plain_import_fails_without_preload():
 
 def test_import_of_the_package_makes_the_wheel_loadable():
     """A user's own script: `import lammps_plugin`, then plain `from lammps import lammps`."""
-    env = {k: v for k, v in os.environ.items() if k not in ("LD_LIBRARY_PATH", "LD_PRELOAD")}
+    env = clean_env()
     code = ("import lammps_plugin; from lammps import lammps; "
             "L = lammps(cmdargs=['-log', 'none', '-screen', 'none']); print(L.version()); L.close()")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)

@@ -162,10 +162,3 @@ void FixMarshallHistory::purge(int nlocal, int s)
     npartner[i] = kept;
   }
 }
-
-int FixMarshallHistory::ncontacts(int nlocal) const
-{
-  int n = 0;
-  for (int i = 0; i < nlocal; i++) n += npartner[i];
-  return n;
-}

@@ -41,18 +41,16 @@ class FixMarshallHistory : public Fix {
   // slot of the contact of local atom i with atom ID `partner`; -1 if none
   int index(int i, tagint partner) const
   {
-    const tagint *pi = partner_of(i);
+    const tagint *pi = this->partner[i];
     for (int k = 0; k < npartner[i]; k++)
       if (pi[k] == partner) return k;
     return -1;
   }
-  const tagint *partner_of(int i) const { return partner[i]; }
   double *history(int i, int k) { return values[i] + k * NHIST_; }
   // new zeroed history in a new slot of atom i; returns the slot
   int create(int i, tagint partner, int stamp);
   // drop every contact whose stamp differs from `stamp` (not seen in this force call)
   void purge(int nlocal, int stamp);
-  int ncontacts(int nlocal) const;
 
   int *npartner;        // contacts stored on each atom
   tagint **partner;     // partner IDs

@@ -280,20 +280,19 @@ void PairMarshall::compute(int eflag, int vflag)
       // beyond the largest pull-off distance of this type pair no contact can survive
       if (!touching && rsq >= (radsum + dcmax[ita][itb]) * (radsum + dcmax[ita][itb])) continue;
       const int owner = a < nlocal ? a : atom->map(tag[a]);
+      const double R = radius[a] * radius[b] / radsum;
+      const double M = rmass[a] * rmass[b] / (rmass[a] + rmass[b]);
       int k = hist->index(owner, tag[b]);
       if (k < 0) {
         if (!touching) continue;    // creation at first geometric touch
         k = hist->create(owner, tag[b], stamp);
-        init_history(mat[ita][itb], radius[a] * radius[b] / radsum,
-                     rmass[a] * rmass[b] / (rmass[a] + rmass[b]), hist->history(owner, k));
+        init_history(mat[ita][itb], R, M, hist->history(owner, k));
       }
       double *h = hist->history(owner, k);
       const double r = std::sqrt(rsq);
       const double rinv = 1.0 / r;
       const double nvec[3] = {del[0] * rinv, del[1] * rinv, del[2] * rinv};
       const double delta = radsum - r;
-      const double R = radius[a] * radius[b] / radsum;
-      const double M = rmass[a] * rmass[b] / (rmass[a] + rmass[b]);
       const double vrel[3] = {v[a][0] - v[b][0], v[a][1] - v[b][1], v[a][2] - v[b][2]};
       const Scales sc = history_scales(h);
       double fa[3], ta[3], tb[3];
@@ -349,11 +348,6 @@ double PairMarshall::single(int i, int j, int /*itype*/, int /*jtype*/, double r
   svector[7] = std::sqrt(dot(h + H_FR, h + H_FR));
   svector[8] = h[H_MQ];
   return 0.0;
-}
-
-int PairMarshall::ncontacts()
-{
-  return hist ? hist->ncontacts(atom->nlocal) : 0;
 }
 
 double PairMarshall::memory_usage()

@@ -37,7 +37,6 @@ class PairMarshall : public Pair {
   // per-type parameters: E, nu, gamma, e, mu, theta_crit, eta_t, eta_r
   enum { P_E, P_NU, P_GAMMA, P_E_REST, P_MU, P_THETA, P_ETA_T, P_ETA_R, NPARAM };
   const double *type_params(int itype) const { return param[itype]; }
-  int ncontacts();
   static void parse_material(class LAMMPS *, const char *who, int narg, char **arg, double *p, int *given);
 
  protected:
