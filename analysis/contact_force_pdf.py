@@ -16,12 +16,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import impact_stats  # noqa: E402
+from lammps_plugin.postprocess import impact_stats
 
 
 def case_label(summary: dict) -> str:

@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def frames(path: Path):
@@ -36,7 +35,7 @@ def frames(path: Path):
 
 def energies(run: Path, E=1e10, nu=0.33, rho=2500.0, rp=10e-6):
     """[(step, KE_t, KE_r, E_el, U_inter)] for every dumped frame of a run folder."""
-    import impact_stats
+    from lammps_plugin.postprocess import impact_stats
     from scipy.spatial import cKDTree
 
     E_star = E / (2 * (1 - nu * nu))

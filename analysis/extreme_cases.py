@@ -114,8 +114,7 @@ def dem_cases(quick: bool):
 
 def _max_overlap(run: Path) -> float:
     """Largest particle-particle overlap 2 r_pc - d over all dumped frames [m]."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    import clusters
+    from lammps_plugin.postprocess import clusters
 
     worst = 0.0
     for _, cols, rows in clusters.read_local_dump(run / "contacts.dump"):

@@ -22,13 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def atom_frames(path: Path):
     """Yield (step, columns, rows sorted by id) of a LAMMPS text dump (per-atom dumps have the
     layout of the local dumps clusters.read_local_dump reads)."""
-    import clusters
+    from lammps_plugin.postprocess import clusters
 
     for step, cols, rows in clusters.read_local_dump(path):
         yield step, cols, rows[np.argsort(rows[:, cols.index("id")])]
@@ -60,7 +59,7 @@ class Snapshots:
                 raise ValueError("--color charge needs a q column in atoms.dump (charged runs)")
             sigma = rows[:, cols.index("q")] / (4 * math.pi * self.rp**2 * self.sigma0)
             return sigma, "coolwarm", r"$\sigma_f/\sigma_0$"
-        import clusters
+        from lammps_plugin.postprocess import clusters
 
         if self._contacts is None:
             self._contacts = {st: (c, r) for st, c, r in clusters.read_local_dump(self.run / "contacts.dump")}

@@ -11,6 +11,17 @@ SWEEP.json (see inputs/sweeps/*.json)::
      "grid":  {"vim": [0.1, 0.25], "rot": [0, 1, 2], "charge_seed": [1, 2, 3]},
      "uncharged_axes": ["charge_seed"]}           # axes dropped for cases with charged = 0
 
+A study that outlives a working session names a results table and a series folder
+(both committed; paths relative to the repository root)::
+
+     "table": "docs/study/runs.csv", "series": "docs/study/nagg",
+     "order": ["charge_seed", "case", "vim", "rot"]   # optional: what runs first
+
+Each finished run's row goes into the table at once, its exact N_agg(t) series into the
+series folder, and runs found in the table are skipped: the study resumes from what is
+committed even when the run folders are gone (``--limit N`` runs at most N of the pending
+runs; ``--retry-failed`` redoes the table's failed rows).
+
 A run is finished iff its folder holds ``summary.json``: runs are written into
 ``<name>.partial`` and renamed when complete, so a run killed half way is detected,
 removed and redone, never counted.  Runs execute on a local process pool
@@ -44,13 +55,22 @@ def main(argv=None):
     p.add_argument("--scheduler", help="dask.distributed scheduler address, or 'local' for a LocalCluster")
     p.add_argument("--plot", action="store_true", help="Figs. 6, 7(a,b), 11(a,b) as PNGs in the sweep folder")
     p.add_argument("--fig6-vim", type=float, default=0.2, help="v_im of the N_agg(t) plot (Fig. 6) [m/s]")
-    p.add_argument("--dry-run", action="store_true", help="list the runs and exit")
+    p.add_argument("--dry-run", action="store_true", help="list the runs (and which are pending) and exit")
+    p.add_argument("--table", help="results table (CSV) to resume from and write to; overrides the file's 'table'")
+    p.add_argument("--limit", type=int, help="run at most this many pending runs")
+    p.add_argument("--retry-failed", action="store_true", help="redo the runs the table records as failed")
+    p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
-    from lammps_plugin.sweep import failed_runs, plot, plot_nagg, run_sweep, validate
+    from lammps_plugin.sweep import _resolve, failed_runs, pending, plot, plot_nagg, read_table, run_sweep, validate
 
+    if a.limit is not None and a.limit < 0:
+        print(f"error: --limit: {a.limit}; allowed: >= 0", file=sys.stderr)
+        return 2
     try:
         spec = json.loads(Path(a.sweep).read_text())
         jobs = validate(spec)
+        table = a.table or spec.get("table")
+        todo = pending(jobs, read_table(_resolve(table)), a.retry_failed) if table else jobs
     except OSError as exc:
         print(f"error: sweep file {a.sweep}: {exc.strerror}", file=sys.stderr)
         return 2
@@ -62,10 +82,15 @@ def main(argv=None):
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if a.dry_run:
+        names = {j["name"] for j in todo}
         for j in jobs:
-            print(j["name"], j["variables"])
+            print(j["name"], "pending" if j["name"] in names else "in table", j["variables"])
         return 0
-    rows, agg = run_sweep(spec, a.workers, a.scheduler)
+    if table:
+        print(f"results table {table}: {len(jobs) - len(todo)} of {len(jobs)} runs recorded, "
+              f"{len(todo) if a.limit is None else min(len(todo), a.limit)} to run now")
+    rows, agg = run_sweep(spec, a.workers, a.scheduler, progress=not a.no_progress, table=table,
+                          retry_failed=a.retry_failed, limit=a.limit)
     print(f"{'v_im':>6} {'case':>10} {'runs':>4} {'Theta_fr':>15} {'DTheta_fr':>9} {'f_C,id':>7} {'f_C,op':>7} "
           f"{'dU/U0':>15} {'D_f':>5}")
     for r in agg:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import csv
 import itertools
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +15,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def expand(spec: dict) -> list[dict]:
-    """All runs of a sweep: ``[{"name", "case", "variables"}]`` in a deterministic order."""
+    """All runs of a sweep: ``[{"name", "case", "variables"}]`` in a deterministic order:
+    case by case, the grid's axes in alphabetical order; with ``"order": [axis, ...]`` (axis
+    names or "case") sorted by those axes first, by their position in the sweep file, so that a
+    study cut short anywhere holds whole groups (e.g. ``["charge_seed"]``: every first charge
+    realization before any second one)."""
     for key in ("deck", "out", "cases", "grid"):
         if key not in spec:
             raise ValueError(f"sweep file: missing key {key!r} (needs deck, out, cases, grid)")
@@ -31,15 +34,69 @@ def expand(spec: dict) -> list[dict]:
             v = {**spec.get("fixed", {}), **cvars, **dict(zip(names, values))}
             tag = "_".join(f"{n}{val}" for n, val in zip(names, values))
             jobs.append({"name": f"{case}__{tag}", "case": case, "variables": v})
+    order = spec.get("order", [])
+    if order:
+        cases = list(spec["cases"])
+        unknown = [a for a in order if a != "case" and a not in spec["grid"]]
+        if unknown:
+            raise ValueError(f"sweep file: order names {unknown}, which are not grid axes (axes: {sorted(spec['grid'])})")
+
+        def rank(job):
+            key = []
+            for a in order:
+                if a == "case":
+                    key.append(cases.index(job["case"]))
+                else:   # an axis dropped for this case (uncharged_axes) ranks first
+                    vals = spec["grid"][a]
+                    key.append(vals.index(job["variables"][a]) if a in job["variables"] and
+                               job["variables"][a] in vals else -1)
+            return key
+
+        jobs = sorted(jobs, key=rank)   # stable: ties keep the case-by-case order
     return jobs
 
 
-def run_one(deck: str, out: str, job: dict) -> dict:
-    """Run one job unless finished; return its row of results (used locally and on Dask)."""
-    if str(ROOT / "analysis") not in sys.path:
-        sys.path.insert(0, str(ROOT / "analysis"))
-    import impact_stats
+def _same(a, b) -> bool:
+    """Two variable values equal as a deck would read them (numbers as numbers)."""
+    try:
+        return float(a) == float(b)
+    except (TypeError, ValueError):
+        return str(a) == str(b)
 
+
+def read_table(path) -> dict:
+    """A study's per-run table: {run name: row}; {} if there is none yet."""
+    path = Path(path)
+    if not path.exists():
+        return {}
+    with open(path) as fh:
+        return {r["name"]: r for r in csv.DictReader(fh)}
+
+
+def pending(jobs: list[dict], table: dict, retry_failed: bool = False) -> list[dict]:
+    """The jobs the table does not hold yet (a failed row counts as done unless
+    ``retry_failed``).  A row whose variables differ from its job's is an error: the table
+    belongs to another sweep description."""
+    todo = []
+    for j in jobs:
+        row = table.get(j["name"])
+        if row is None or (retry_failed and row.get("status") == "failed"):
+            todo.append(j)
+            continue
+        diff = [k for k, v in j["variables"].items() if k in row and not _same(row[k], v)]
+        missing = [k for k in j["variables"] if k not in row]
+        if diff or missing:
+            k = (diff or missing)[0]
+            raise ValueError(f"results table: run {j['name']} was run with {k} = {row.get(k, '(not recorded)')}, "
+                             f"the sweep file says {j['variables'][k]!r}; use another table or remove that row")
+    return todo
+
+
+def run_one(deck: str, out: str, job: dict) -> dict:
+    """Run one job unless finished; return its row of results (used locally and on Dask):
+    the job's variables, the statistics of :class:`ImpactStats`, cost, and under the key
+    ``"_series"`` the exact N_agg(t) series (:meth:`ImpactStats.series`)."""
+    from .postprocess import impact_stats
     from .runner import run_deck
 
     final = Path(out) / job["name"]
@@ -56,14 +113,17 @@ def run_one(deck: str, out: str, job: dict) -> dict:
                     "error": f"{type(exc).__name__}: {exc}", **job["variables"]}
         partial.rename(final)
     st = impact_stats.ImpactStats(final).run()
-    row = st.results
-    row.update(case=job["case"], name=job["name"], status="ok", wall_time_s=st.summary["wall_time_s"],
-               steps=st.summary["steps"], n_bem_updates=st.summary.get("n_bem_updates", 0))
+    row = {"case": job["case"], "name": job["name"], "status": "ok", **job["variables"], **st.results}
+    row.update(wall_time_s=st.summary["wall_time_s"], steps=st.summary["steps"],
+               n_bem_updates=st.summary.get("n_bem_updates", 0), _series=st.series())
     return row
 
 
-#: per-run results averaged per (v_im, case) by :func:`aggregate` (mean and std over runs)
-AGGREGATED = ("theta_fr", "f_C_id", "f_C_op", "dU_over_U0", "df_largest", "n_agg_max")
+#: per-run results averaged per (v_im, case) by :func:`aggregate` (mean, std and standard error)
+AGGREGATED = ("theta_fr", "f_C_id", "f_C_op", "dU_over_U0", "df_largest", "n_agg_max",
+              "theta_fr_0.85ms", "theta_fr_5ms", "theta_fr_85ms", "t_nagg_max_s")
+#: Theta_fr readings with a DeltaTheta_fr (Eq. 26) each
+THETA_READINGS = ("theta_fr", "theta_fr_0.85ms", "theta_fr_5ms", "theta_fr_85ms")
 
 
 def _vim(row) -> float:
@@ -72,24 +132,38 @@ def _vim(row) -> float:
     return 0.0 if v in (None, "") else float(v)
 
 
+def _values(rows, key) -> np.ndarray:
+    x = np.array([float(r.get(key, "nan") if r.get(key, "nan") != "" else "nan") for r in rows])
+    return x[np.isfinite(x)]
+
+
 def aggregate(rows: list[dict]) -> list[dict]:
-    """Per (vim, case): mean and std over runs of each of AGGREGATED (NaN-aware; std is the
-    population standard deviation over the parallel runs) and DeltaTheta_fr (Eq. 26)
-    against the case named 'neutral'."""
+    """Per (vim, case): mean, std (population, over the parallel runs) and standard error of
+    the mean (sample std / sqrt(n); NaN for one run) of each of AGGREGATED (NaN-aware), and
+    DeltaTheta_fr = Theta_fr,neutral - Theta_fr,case (Eq. 26) for each of THETA_READINGS
+    with its standard error sqrt(se_neutral^2 + se_case^2), against the case named 'neutral'."""
     out = []
     keys = sorted({(_vim(r), r["case"]) for r in rows}, key=lambda k: (k[0], _case_order(k[1])))
-    neu = {v: np.mean([r["theta_fr"] for r in rows if _vim(r) == v and r["case"] == "neutral"])
-           for v, c in keys if c == "neutral"}
+    stats = {}
     for v, c in keys:
         sel = [r for r in rows if _vim(r) == v and r["case"] == c]
         row = {"vim": v, "case": c, "n_runs": len(sel)}
         for k in AGGREGATED:
-            x = np.array([float(r.get(k, "nan")) for r in sel])
-            ok = np.isfinite(x)
-            row[f"{k}_mean"] = float(x[ok].mean()) if ok.any() else float("nan")
-            row[f"{k}_std"] = float(x[ok].std()) if ok.any() else float("nan")
-        row["delta_theta_fr"] = float(neu[v] - row["theta_fr_mean"]) if v in neu else float("nan")
+            x = _values(sel, k)
+            row[f"{k}_mean"] = float(x.mean()) if x.size else float("nan")
+            row[f"{k}_std"] = float(x.std()) if x.size else float("nan")
+            row[f"{k}_sem"] = float(x.std(ddof=1) / np.sqrt(x.size)) if x.size > 1 else float("nan")
+        stats[(v, c)] = row
         out.append(row)
+    for row in out:
+        neu = stats.get((row["vim"], "neutral"))
+        for k in THETA_READINGS:
+            d = "delta_" + k
+            if neu is None:
+                row[d] = row[d + "_sem"] = float("nan")
+                continue
+            row[d] = neu[f"{k}_mean"] - row[f"{k}_mean"]
+            row[d + "_sem"] = float(np.hypot(neu[f"{k}_sem"], row[f"{k}_sem"]))
     return out
 
 
@@ -121,6 +195,11 @@ def validate(spec: dict) -> list[dict]:
     for axis, values in spec["grid"].items():
         if not isinstance(values, list) or not values:
             raise ValueError(f"sweep file: grid axis {axis!r} has no values (a list of at least one)")
+    for key in ("table", "series"):
+        if key in spec and not (isinstance(spec[key], str) and spec[key].strip()):
+            raise ValueError(f"sweep file: {key!r} must be a path (a string), got {spec[key]!r}")
+    if "order" in spec and not (isinstance(spec["order"], list) and all(isinstance(a, str) for a in spec["order"])):
+        raise ValueError(f"sweep file: 'order' must be a list of axis names, got {spec['order']!r}")
     accepted = deck_variables(deck)
     for j in jobs:
         unknown = sorted(set(j["variables"]) - set(accepted) - {"inputs"})
@@ -141,32 +220,79 @@ def validate(spec: dict) -> list[dict]:
     return jobs
 
 
-def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progress: bool = True):
-    """Run (or finish) a sweep; return (rows, aggregate)."""
+def _write_series(folder: Path, name: str, series: dict) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    a = np.column_stack([series["t_s"], series["n_agg"], series["n_id"], series["n_op"]])
+    np.savetxt(folder / f"{name}.csv", a, fmt=["%.9g", "%d", "%d", "%d"], delimiter=",",
+               header="t_s,n_agg,n_id,n_op", comments="")
+
+
+def _resolve(path) -> Path:
+    return Path(path) if Path(path).is_absolute() else ROOT / path
+
+
+def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progress: bool = True,
+              table: str | None = None, retry_failed: bool = False, limit: int | None = None):
+    """Run (or finish) a sweep; return (rows, aggregate).
+
+    With a results table (``table`` argument or the sweep file's ``"table"`` key, a CSV path
+    relative to the repository root, meant to be committed), every finished run's row is
+    written to it at once (atomically) and its exact N_agg(t) series to the ``"series"``
+    folder; runs found in the table are skipped, so a study resumes across sessions from
+    what is committed even when the run folders are gone.  ``limit``: run at most this
+    many of the pending runs."""
     from tqdm import tqdm
 
     jobs = validate(spec)
-    deck = str((ROOT / spec["deck"]).resolve()) if not Path(spec["deck"]).is_absolute() else spec["deck"]
-    out = Path(spec["out"]) if Path(spec["out"]).is_absolute() else ROOT / spec["out"]
+    deck = str(_resolve(spec["deck"]).resolve())
+    out = _resolve(spec["out"])
     out.mkdir(parents=True, exist_ok=True)
+    table = table or spec.get("table")
+    series_dir = _resolve(spec["series"]) if spec.get("series") else None
+    done = read_table(_resolve(table)) if table else {}
+    todo = pending(jobs, done, retry_failed) if table else jobs
+    if limit is not None:
+        todo = todo[:max(0, limit)]
+    rows = {}
+
+    def finished(row):
+        series = row.pop("_series", None)
+        rows[row["name"]] = row
+        if table:
+            if series is not None and series_dir is not None:
+                _write_series(series_dir, row["name"], series)
+            done[row["name"]] = row
+            order = {j["name"]: k for k, j in enumerate(jobs)}
+            path = _resolve(table)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_csv(path.with_suffix(".tmp"), sorted(done.values(), key=lambda r: order.get(r["name"], 1 << 30)))
+            path.with_suffix(".tmp").replace(path)
+
     if scheduler:
-        from dask.distributed import Client, LocalCluster
+        from dask.distributed import Client, LocalCluster, as_completed
 
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1) if scheduler == "local" else None
         with Client(cluster if cluster else scheduler) as client:
-            futures = client.map(run_one, [deck] * len(jobs), [str(out)] * len(jobs), jobs, pure=False)
-            rows = client.gather(futures)
+            futures = client.map(run_one, [deck] * len(todo), [str(out)] * len(todo), todo, pure=False)
+            for fut in tqdm(as_completed(futures), total=len(todo), desc="runs", disable=not progress):
+                finished(fut.result())
         if cluster:
             cluster.close()
     else:
-        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures import ProcessPoolExecutor, as_completed
 
         with ProcessPoolExecutor(max(1, workers)) as ex:
-            rows = list(tqdm(ex.map(run_one, [deck] * len(jobs), [str(out)] * len(jobs), jobs),
-                             total=len(jobs), desc="runs", disable=not progress))
-    ok = [r for r in rows if r.get("status") != "failed"]
+            futures = [ex.submit(run_one, deck, str(out), j) for j in todo]
+            for fut in tqdm(as_completed(futures), total=len(todo), desc="runs", disable=not progress):
+                finished(fut.result())
+    if table:   # the whole study so far: this session's runs and the table's earlier ones
+        names = {j["name"] for j in jobs}
+        all_rows = [r for n, r in done.items() if n in names]
+    else:
+        all_rows = [rows[j["name"]] for j in todo if j["name"] in rows]
+    ok = [r for r in all_rows if r.get("status") != "failed"]
     agg = aggregate(ok)
-    write_csv(out / "results.csv", rows)
+    write_csv(out / "results.csv", all_rows)
     write_csv(out / "theta_fr.csv", agg)
     return ok, agg
 
@@ -264,9 +390,7 @@ def plot_nagg(out: Path, vim: float, rot: int = 0, charge_seed: int = 1) -> Path
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    if str(ROOT / "analysis") not in sys.path:
-        sys.path.insert(0, str(ROOT / "analysis"))
-    import clusters
+    from .postprocess import clusters
 
     out = Path(out)
     fig, ax = plt.subplots(figsize=(4.8, 3.5))

@@ -129,10 +129,7 @@ def test_a_failed_run_says_so(tmp_path):
     """A run that breaks the double-shell model (huge charges: patch shells intersect) ends in one
     error line (exit 1); its folder is renamed <out>.failed with a summary saying why, and the
     analysis refuses it.  A bad npatch is refused before anything runs (exit 2)."""
-    import sys as _sys
-
-    _sys.path.insert(0, str(ROOT / "analysis"))
-    import impact_stats
+    from lammps_plugin.postprocess import impact_stats
 
     run = [sys.executable, str(ROOT / "driver" / "run.py"), "-var", "charged", "1", "--no-progress"]
     out = subprocess.run(run + ["-var", "sigma0", "1e-2", "-var", "tmax", "1e-5", "--out", str(tmp_path / "big")],

@@ -1,13 +1,11 @@
 """Per-run impact statistics: contact-sign counting (Eq. 32) and a real run read from its dumps."""
-import sys
 
 import numpy as np
 import pytest
 
-from conftest import ROOT, INPUTS
+from conftest import INPUTS
 
-sys.path.insert(0, str(ROOT / "analysis"))
-import impact_stats  # noqa: E402
+from lammps_plugin.postprocess import impact_stats
 
 COLS = ["c_pairs[1]", "c_pairs[2]", "c_pforce[1]", "c_pforce[2]", "c_pforce[3]", "c_pforce[4]", "c_pforce[5]"]
 

@@ -1,14 +1,11 @@
 """The stop rule ("nothing changes any more") and cluster counting on hand-built contact lists."""
-import sys
 
 import numpy as np
 import pytest
 
-from conftest import ROOT
 from lammps_plugin.runner import _settled
 
-sys.path.insert(0, str(ROOT / "analysis"))
-import clusters  # noqa: E402
+from lammps_plugin.postprocess import clusters
 
 
 def test_settled_needs_a_full_quiet_window():

@@ -128,3 +128,31 @@ def test_a_failed_run_is_reported_and_not_counted(tmp_path):
     assert (tmp_path / "sw" / "kp1__vim0.2.partial.failed" / "summary.json").exists()
     agg = (tmp_path / "sw" / "theta_fr.csv").read_text().splitlines()
     assert len(agg) == 2 and ",neutral," in agg[1]
+
+
+def test_a_study_resumes_from_its_committed_table(tmp_path):
+    """With a results table the sweep writes each run's row and exact N_agg(t) series as it
+    finishes and, next session, skips every run the table holds even though the run folders
+    are gone; a table written with other variables is refused, not silently mixed."""
+    s = spec(tmp_path)
+    s["cases"] = {"neutral": {"charged": 0}}
+    s.update(table=str(tmp_path / "study" / "runs.csv"), series=str(tmp_path / "study" / "nagg"),
+             order=["vim"])
+    s["grid"] = {"vim": [0.2, 0.1]}          # the order key runs them as listed: 0.2 first
+    sweep.run_sweep(s, workers=1, progress=False, limit=1)
+    first = (tmp_path / "study" / "runs.csv").read_text()
+    assert [r["name"] for r in sweep.read_table(tmp_path / "study" / "runs.csv").values()] == ["neutral__vim0.2"]
+    shutil.rmtree(tmp_path / "sw")           # the run folders do not survive the session
+    rows, agg = sweep.run_sweep(s, workers=1, progress=False)
+    assert sorted(p.name for p in (tmp_path / "sw").iterdir() if p.is_dir()) == ["neutral__vim0.1"]
+    table = sweep.read_table(tmp_path / "study" / "runs.csv")
+    assert list(table) == ["neutral__vim0.2", "neutral__vim0.1"]
+    assert first.splitlines()[1] in (tmp_path / "study" / "runs.csv").read_text().splitlines()
+    assert [a["vim"] for a in agg] == [0.1, 0.2] and all(a["n_runs"] == 1 for a in agg)
+    for name, row in table.items():          # the series ends where the row's final state is
+        ser = np.loadtxt(tmp_path / "study" / "nagg" / f"{name}.csv", delimiter=",", skiprows=1, ndmin=2)
+        assert ser[-1, 1] == float(row["n_agg"]) and ser[0, 0] == 0.0
+        assert ser[-1, 0] == pytest.approx(float(row["t_end_s"]), abs=float(TINY["dump_every"]) * 2.5e-9)
+    s["fixed"] = {**TINY, "gap0": 2e-6}
+    with pytest.raises(ValueError, match="run neutral__vim0.2 was run with gap0 = 1e-06"):
+        sweep.run_sweep(s, workers=1, progress=False)

@@ -1,0 +1,231 @@
+"""Per-run statistics of an impact from its dump files (paper Sec. III; Eqs. 22, 25, 32).
+
+    python analysis/impact_stats.py RUN_FOLDER... [--csv stats.csv] [--plot nagg.png]
+
+(the command line is analysis/impact_stats.py; this module is its library part, used by
+the sweeps and the other analyses as ``lammps_plugin.postprocess.impact_stats``).
+
+Reads only ``summary.json``, ``log.lammps``, ``atoms.dump`` (MDAnalysis) and
+``contacts.dump`` of each run folder, never LAMMPS.  Structure follows MDAnalysis's
+analysis classes: ``_prepare`` / ``_single_frame`` / ``_conclude``.
+
+Rules (stated, and tested in tests/test_impact_stats.py):
+* bonded = LAMMPS carries a JKR contact (non-zero force in the pair dump), see clusters.py;
+* final state = last dumped frame (the driver ends neutral runs once nothing changes);
+* N_agg(t) counts connected components incl. singlets; Theta_fr = (N_agg - 1)/(N_p - 1);
+* same-/opposite-sign contacts from the per-atom charges q (``atoms.dump``); f_C = (N - N_0)/N_0
+  with N_0 at the first frame (Eq. 32); undefined (NaN) when N_0 = 0 (neutral runs);
+* Delta U / U0, U0 = 2 pi r_p^3 sigma0^2 / eps0 (Fig. 11b), from thermo ``v_uinter``;
+* R_g (Eq. 22) of the largest fragment at the final frame, in units of r_pc, and its
+  mass-radius fractal dimension D_f (lammps_plugin.agglomerate.fractal_dimension) with its
+  standard error, only where a mass-radius fit means something: the fragment holds at least
+  ``DF_MIN_PARTICLES`` (30) particles and the fit's radius range [r_pc, R_g + r_pc] spans at
+  least a factor ``DF_MIN_RANGE`` (3), i.e. R_g >= 2 r_pc; NaN otherwise;
+* readings at fixed times (the paper's time axis, see docs/study.md): N_agg, Theta_fr and
+  f_C at t = 0.85 ms, 5 ms and 85 ms after the first frame (``READ_TIMES_S``), N_agg at
+  ``NAGG_TIMES_S``, and the time of the N_agg peak; a time after the run's end reads the last
+  frame if the run was meant to reach it (tmax >= t: the driver's stop rule ended it because
+  nothing changed any more), NaN otherwise;
+* normal contact forces F_n / F_C at the final frame, F_C = 3 pi gamma R, R = r_pc / 2.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..constants import EPS0
+from . import clusters
+
+DF_MIN_PARTICLES = 30   # a mass-radius fit needs a fragment of many particles ...
+DF_MIN_RANGE = 3.0      # ... and a radius range (R_g + r_pc)/r_pc of at least this factor
+#: the paper's three candidate time axes (docs/study.md): label -> time after the first frame [s]
+READ_TIMES_S = {"0.85ms": 8.5e-4, "5ms": 5e-3, "85ms": 8.5e-2}
+#: N_agg(t) is read at these times [s] into the per-run row (n_agg_t<ms>ms columns)
+NAGG_TIMES_S = (1e-4, 2e-4, 5e-4, 8.5e-4, 1e-3, 2e-3, 5e-3, 1e-2, 2e-2, 5e-2, 8.5e-2)
+
+
+def thermo_column(log: Path, name: str) -> np.ndarray:
+    """A thermo column of a LAMMPS log (all runs, duplicated chunk boundaries removed)."""
+    values, header, last_step = [], None, None
+    for line in log.read_text().splitlines():
+        parts = line.split()
+        if parts[:1] == ["Step"]:
+            header = parts
+            continue
+        if header and len(parts) == len(header) and parts[0].isdigit():
+            step = int(parts[0])
+            if step != last_step and name in header:
+                values.append(float(parts[header.index(name)]))
+            last_step = step
+        elif parts[:1] == ["Loop"]:
+            header = None
+    return np.array(values)
+
+
+class ImpactStats:
+    """Analysis of one run folder; ``run()`` fills ``results`` (a dict)."""
+
+    def __init__(self, run_dir):
+        self.run_dir = Path(run_dir)
+        self.results: dict = {}
+
+    def _prepare(self):
+        s = json.loads((self.run_dir / "summary.json").read_text())
+        if s.get("status") == "failed":
+            raise ValueError(f"run folder {self.run_dir} holds a failed run ({s.get('error')}); not analysed")
+        self.summary, v = s, s["variables"]
+        self.n = s["natoms"]
+        self.rp, self.rpc = float(v["rp"]), float(v["rp"]) + float(v["dbl"])
+        self.gamma = float(v["gamma"])
+        self.sigma0 = float(v.get("sigma0", 5e-6))
+        self.charges = self._charges()
+        self.steps, self.n_agg, self.n_id, self.n_op = [], [], [], []
+
+    def _charges(self):
+        import warnings
+
+        import MDAnalysis as mda
+
+        # the frame interval in MDAnalysis's unit (ps), so that its reader need not guess it;
+        # its LAMMPS dump parser always "guesses" masses (a dump has none): that warning is
+        # expected and the masses are never used here
+        v = self.summary["variables"]
+        dt_ps = float(v.get("dump_every", 1)) * float(self.summary.get("dt_s", 1e-12)) * 1e12
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Guessed all Masses to 1.0", category=UserWarning)
+            u = mda.Universe(str(self.run_dir / "atoms.dump"), format="LAMMPSDUMP", additional_columns=["q"],
+                             lammps_coordinate_convention="unscaled", dt=dt_ps)
+        ts = u.trajectory[0]
+        q = np.zeros(self.n)
+        q[u.atoms.ids - 1] = ts.data["q"]
+        self.universe = u
+        return q
+
+    def _single_frame(self, step, cols, rows):
+        b = clusters.bonds(cols, rows)
+        self.steps.append(step)
+        self.n_agg.append(clusters.n_clusters(b, self.n)[0])
+        prod = self.charges[b[:, 0] - 1] * self.charges[b[:, 1] - 1]
+        self.n_id.append(int((prod > 0).sum()))
+        self.n_op.append(int((prod < 0).sum()))
+        self._last = (cols, rows, b)
+
+    def _conclude(self):
+        cols, rows, b = self._last
+        r = self.results
+        r["run"] = str(self.run_dir)
+        for k in ("vim", "rot", "seed", "charged", "kappa_p", "charge_seed", "gamma"):
+            r[k] = self.summary["variables"].get(k)
+        r["t_end_s"] = self.summary["physical_time_s"]
+        r["n_agg"] = self.n_agg[-1]
+        r["n_agg_max"] = max(self.n_agg)
+        t = self.times()
+        r["t_nagg_max_s"] = float(t[int(np.argmax(self.n_agg))])
+        r["theta_fr"] = clusters.fragmentation_ratio(self.n_agg[-1], self.n)
+        f = lambda n, k=-1: (n[k] - n[0]) / n[0] if n[0] else float("nan")  # noqa: E731
+        r["f_C_id"], r["f_C_op"] = f(self.n_id), f(self.n_op)
+        for label, when in READ_TIMES_S.items():
+            k = self.frame_at(when)
+            ok = k is not None
+            r[f"theta_fr_{label}"] = clusters.fragmentation_ratio(self.n_agg[k], self.n) if ok else float("nan")
+            r[f"f_C_id_{label}"] = f(self.n_id, k) if ok else float("nan")
+            r[f"f_C_op_{label}"] = f(self.n_op, k) if ok else float("nan")
+        for when in NAGG_TIMES_S:
+            k = self.frame_at(when)
+            r[f"n_agg_t{when * 1e3:g}ms"] = self.n_agg[k] if k is not None else float("nan")
+        u = thermo_column(self.run_dir / "log.lammps", "v_uinter")
+        U0 = 2 * math.pi * self.rp**3 * self.sigma0**2 / EPS0
+        r["dU_over_U0"] = float((u[-1] - u[0]) / U0) if len(u) else float("nan")
+        labels = clusters.n_clusters(b, self.n)[1]
+        big = np.bincount(labels).argmax()
+        x = self.universe.trajectory[-1].positions.astype(float)  # raw dump units (m), shifted by the box origin
+        x = x[np.argsort(self.universe.atoms.ids)]
+        from lammps_plugin.agglomerate import fractal_dimension, radius_of_gyration
+
+        r["largest_fragment"] = int((labels == big).sum())
+        r["rg_largest_over_rpc"] = radius_of_gyration(x[labels == big]) / self.rpc
+        # mass-radius D_f (Sec. II E) of the largest fragment, where the fit means something
+        if r["largest_fragment"] >= DF_MIN_PARTICLES and r["rg_largest_over_rpc"] + 1.0 >= DF_MIN_RANGE:
+            r["df_largest"], r["df_largest_se"] = fractal_dimension(x[labels == big],
+                                                                    np.full(r["largest_fragment"], self.rpc))
+        else:
+            r["df_largest"] = r["df_largest_se"] = float("nan")
+        F_C = 3 * math.pi * self.gamma * self.rpc / 2
+        fn = rows[np.any(rows[:, 3:] != 0.0, axis=1), 3] / F_C
+        self.fn_over_fc = fn
+        r["fn_over_fc_median"] = float(np.median(fn)) if fn.size else float("nan")
+
+    def times(self) -> np.ndarray:
+        """Time of each contact-dump frame after the first one [s]."""
+        steps = np.asarray(self.steps, dtype=float)
+        return (steps - steps[0]) * float(self.summary["dt_s"])
+
+    def frame_at(self, when: float):
+        """Index of the last frame at or before ``when`` [s after the first frame]; the last
+        frame for a time after the end of a run whose tmax reached it (ended by the stop rule);
+        None if the run was never meant to reach it."""
+        t = self.times()
+        dt = float(self.summary["dt_s"])
+        if when > t[-1] + 0.5 * dt:
+            tmax = self.summary["variables"].get("tmax")
+            return len(t) - 1 if tmax not in (None, "") and float(tmax) >= when * (1 - 1e-9) else None
+        return int(np.searchsorted(t, when + 0.5 * dt, side="right") - 1)
+
+    def series(self) -> dict:
+        """N_agg(t), N_id(t), N_op(t) at the frames where any of them changes (and the first and
+        last frame): exact, and a few KB for a whole 0.085 s run of 8,500 frames."""
+        a = np.column_stack([self.n_agg, self.n_id, self.n_op])
+        keep = np.ones(len(a), dtype=bool)
+        keep[1:] = np.any(a[1:] != a[:-1], axis=1)
+        keep[-1] = True
+        return {"t_s": self.times()[keep], "n_agg": a[keep, 0], "n_id": a[keep, 1], "n_op": a[keep, 2]}
+
+    def run(self):
+        self._prepare()
+        for step, cols, rows in clusters.read_local_dump(self.run_dir / "contacts.dump"):
+            self._single_frame(step, cols, rows)
+        self._conclude()
+        return self
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("runs", nargs="+")
+    p.add_argument("--csv")
+    p.add_argument("--plot", help="PNG of N_agg(t) for the given runs (paper Fig. 6)")
+    a = p.parse_args(argv)
+    stats = [ImpactStats(r).run() for r in a.runs]
+    keys = ["vim", "rot", "charged", "kappa_p", "n_agg_max", "n_agg", "theta_fr", "f_C_id", "f_C_op", "dU_over_U0",
+            "rg_largest_over_rpc", "df_largest"]
+    print(" ".join(f"{k:>11}" for k in keys))
+    for s in stats:
+        print(" ".join(f"{s.results[k]:>11.4g}" if isinstance(s.results[k], float) else f"{str(s.results[k]):>11}"
+                       for k in keys))
+    if a.csv:
+        with open(a.csv, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(stats[0].results))
+            w.writeheader()
+            w.writerows(s.results for s in stats)
+    if a.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        for s in stats:
+            t = np.array(s.steps) * s.summary["dt_s"]
+            lab = f"v={s.results['vim']} charged={s.results['charged']} kp={s.results['kappa_p']}"
+            ax.plot(t, s.n_agg, label=lab)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("$N_{agg}$")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(a.plot, dpi=150)
+    return 0
+
