@@ -15,6 +15,7 @@ A study that outlives a working session names a results table and a series folde
 (both committed; paths relative to the repository root)::
 
      "table": "docs/study/runs.csv", "series": "docs/study/nagg",
+     "forces": "docs/study/fn",                       # optional: final F_n/F_C per run (Fig. 9)
      "order": ["charge_seed", "case", "vim", "rot"]   # optional: what runs first
 
 Each finished run's row goes into the table at once, its exact N_agg(t) series into the

@@ -115,7 +115,7 @@ def run_one(deck: str, out: str, job: dict) -> dict:
     st = impact_stats.ImpactStats(final).run()
     row = {"case": job["case"], "name": job["name"], "status": "ok", **job["variables"], **st.results}
     row.update(wall_time_s=st.summary["wall_time_s"], steps=st.summary["steps"],
-               n_bem_updates=st.summary.get("n_bem_updates", 0), _series=st.series())
+               n_bem_updates=st.summary.get("n_bem_updates", 0), _series=st.series(), _fn=st.fn_over_fc)
     return row
 
 
@@ -195,7 +195,7 @@ def validate(spec: dict) -> list[dict]:
     for axis, values in spec["grid"].items():
         if not isinstance(values, list) or not values:
             raise ValueError(f"sweep file: grid axis {axis!r} has no values (a list of at least one)")
-    for key in ("table", "series"):
+    for key in ("table", "series", "forces"):
         if key in spec and not (isinstance(spec[key], str) and spec[key].strip()):
             raise ValueError(f"sweep file: {key!r} must be a path (a string), got {spec[key]!r}")
     if "order" in spec and not (isinstance(spec["order"], list) and all(isinstance(a, str) for a in spec["order"])):
@@ -249,6 +249,7 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
     out.mkdir(parents=True, exist_ok=True)
     table = table or spec.get("table")
     series_dir = _resolve(spec["series"]) if spec.get("series") else None
+    forces_dir = _resolve(spec["forces"]) if spec.get("forces") else None
     done = read_table(_resolve(table)) if table else {}
     todo = pending(jobs, done, retry_failed) if table else jobs
     if limit is not None:
@@ -256,11 +257,15 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
     rows = {}
 
     def finished(row):
-        series = row.pop("_series", None)
+        series, fn = row.pop("_series", None), row.pop("_fn", None)
         rows[row["name"]] = row
         if table:
             if series is not None and series_dir is not None:
                 _write_series(series_dir, row["name"], series)
+            if fn is not None and forces_dir is not None:   # F_n/F_C of every final contact (Fig. 9)
+                forces_dir.mkdir(parents=True, exist_ok=True)
+                np.savetxt(forces_dir / f"{row['name']}.csv", np.sort(fn), fmt="%.6g", header="fn_over_fc",
+                           comments="")
             done[row["name"]] = row
             order = {j["name"]: k for k, j in enumerate(jobs)}
             path = _resolve(table)

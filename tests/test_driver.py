@@ -145,5 +145,5 @@ def test_a_failed_run_says_so(tmp_path):
     out = subprocess.run(run + ["-var", "kappa_p", "4", "-var", "npatch", "100", "--out", str(tmp_path / "np")],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 2 and "Traceback" not in out.stderr
-    assert out.stderr.strip() == ("error: npatch: value '100' is out of range; allowed: 2 (L+1)^2 with L >= 3 "
-                                  "(the spectral grid): 32, 50, 72, 98, 128, 162, 200, ..., 392, ...")
+    assert out.stderr.strip() == ("error: npatch: value '100' is out of range; allowed: 2 (L+1)^2 with L >= 1 "
+                                  "(the spectral grid): 8, 18, 32, 50, 72, 98, ..., 392, ...")

@@ -137,7 +137,7 @@ def test_a_study_resumes_from_its_committed_table(tmp_path):
     s = spec(tmp_path)
     s["cases"] = {"neutral": {"charged": 0}}
     s.update(table=str(tmp_path / "study" / "runs.csv"), series=str(tmp_path / "study" / "nagg"),
-             order=["vim"])
+             forces=str(tmp_path / "study" / "fn"), order=["vim"])
     s["grid"] = {"vim": [0.2, 0.1]}          # the order key runs them as listed: 0.2 first
     sweep.run_sweep(s, workers=1, progress=False, limit=1)
     first = (tmp_path / "study" / "runs.csv").read_text()
@@ -153,6 +153,8 @@ def test_a_study_resumes_from_its_committed_table(tmp_path):
         ser = np.loadtxt(tmp_path / "study" / "nagg" / f"{name}.csv", delimiter=",", skiprows=1, ndmin=2)
         assert ser[-1, 1] == float(row["n_agg"]) and ser[0, 0] == 0.0
         assert ser[-1, 0] == pytest.approx(float(row["t_end_s"]), abs=float(TINY["dump_every"]) * 2.5e-9)
+        fn = np.loadtxt(tmp_path / "study" / "fn" / f"{name}.csv", skiprows=1, ndmin=1)
+        assert fn.size and np.median(fn) == pytest.approx(float(row["fn_over_fc_median"]), rel=1e-5)
     s["fixed"] = {**TINY, "gap0": 2e-6}
     with pytest.raises(ValueError, match="run neutral__vim0.2 was run with gap0 = 1e-06"):
         sweep.run_sweep(s, workers=1, progress=False)

@@ -30,7 +30,8 @@ treecode (Barnes-Hut, Cartesian Taylor multipoles), operator (matvec), gmres,
 solver (API), forces (Eq. 11), energy (Eq. D1/D3), reference (exact multipole
 re-expansion solver, independent author), testing (agglomerate generator).
 
-``n_patches`` must be of the form 2 (L+1)^2 (32, 50, 72, ..., 392, ..., 1568);
+``n_patches`` must be of the form 2 (L+1)^2 (8, 18, 32, 50, 72, ..., 392, ..., 1568; L = 1 is the
+induced-dipole model, L = 2 adds quadrupoles);
 "patches" are the quadrature nodes, "patch areas" the quadrature weights
 (spherical-quadrature weights, summing to 4 pi r^2 exactly, no rescaling).
 ``sigma_b`` = sigma - sigma_f, with sigma the total (vacuum-kernel) density; for

@@ -32,23 +32,26 @@ __all__ = ["SphereGrid", "sphere_grid", "degree_from_n_patches", "valid_n_patche
 
 
 def valid_n_patches(n_max: int = 5000) -> list[int]:
-    """The admissible values of ``n_patches`` (``2 (L+1)^2``, L >= 3) up to ``n_max``."""
-    return [2 * (L + 1) ** 2 for L in range(3, 200) if 2 * (L + 1) ** 2 <= n_max]
+    """The admissible values of ``n_patches`` (``2 (L+1)^2``, L >= 1) up to ``n_max``."""
+    return [2 * (L + 1) ** 2 for L in range(1, 200) if 2 * (L + 1) ** 2 <= n_max]
 
 
 def degree_from_n_patches(n_patches) -> int:
     """Map ``n_patches = 2 (L+1)^2`` to the spherical-harmonic degree ``L``.
 
     Raises ValueError (naming ``n_patches``) for non-integers, odd values, values
-    below 32 (L = 3) or values not of the form ``2 (L+1)^2``.
+    below 8 (L = 1) or values not of the form ``2 (L+1)^2``.  Degrees below ~5 are
+    truncated-polarization models, not converged solutions: L = 1 keeps each sphere's
+    charge and its induced dipole only (the self-consistent point-dipole model), L = 2
+    adds quadrupoles; their errors against the exact solution are in docs/accuracy_report.md.
     """
     if isinstance(n_patches, bool) or not isinstance(n_patches, (int, np.integer)):
         raise ValueError(f"n_patches must be an integer, got {n_patches!r}")
     n = int(n_patches)
     if n % 2:
         raise ValueError(f"n_patches must be even, got {n}")
-    if n < 32:
-        raise ValueError(f"n_patches must be >= 32 (degree L = 3), got {n}")
+    if n < 8:
+        raise ValueError(f"n_patches must be >= 8 (degree L = 1), got {n}")
     k = int(round(np.sqrt(n / 2)))
     if 2 * k * k != n:
         lo = 2 * int(np.floor(np.sqrt(n / 2))) ** 2
