@@ -7,7 +7,7 @@ use ``damping velocity`` (``eta_n = const``) and choose the constant by least
 squares on ``e(v)`` over ``V_FIT`` = 0.05..2 m/s, each model with its own
 release rule (LAMMPS at ``-0.48 delta_C``, Marshall at ``-delta_C``).  Of the
 laws LAMMPS allows with ``jkr`` this one fits best (max |de| 0.08 against
-0.12 for ``viscoelastic``; see README "Contact model").
+0.12 for ``viscoelastic``; see docs/contact_model.md).
 """
 from __future__ import annotations
 

@@ -1,9 +1,6 @@
 """The accuracy report regenerates (--quick) with every number from the run, and its checks hold."""
-import sys
 
-from conftest import ROOT
 
-sys.path.insert(0, str(ROOT / "analysis"))
 import accuracy_report  # noqa: E402
 import extreme_cases  # noqa: E402
 

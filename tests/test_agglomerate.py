@@ -50,7 +50,7 @@ def test_shipped_agglomerate_structure(path):
 
 def test_packing_is_reproducible(tmp_path):
     """Re-running the deck with seed 1 reproduces the shipped file (LAMMPS is deterministic on 1 rank).
-    The shipped packings were made with `contact lammps`; they are kept (see README, Agglomerates):
+    The shipped packings were made with `contact lammps`; they are kept (see docs/agglomerates.md):
     at rest they are equilibria of the plugin's model too (test_contact_marshall)."""
     out = tmp_path / "agg1.data"
     res = run_deck(INPUTS_DIR / "agglomerate.lmp", {"seed": 1, "out": out, "contact": "lammps"}, tmp_path / "run",

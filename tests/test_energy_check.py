@@ -3,11 +3,8 @@
 Stated bound: |E(t) - E(0)| <= 1e-4 of the initial kinetic energy over a window that contains
 the wall impact (measured 8e-6 for kappa_p = 1 over 20 us; forces held for 40 steps and velocity
 Verlet are the only sources of drift)."""
-import sys
 
-from conftest import ROOT
 
-sys.path.insert(0, str(ROOT / "analysis"))
 import energy_check  # noqa: E402
 
 

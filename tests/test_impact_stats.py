@@ -30,7 +30,7 @@ def test_same_and_opposite_sign_contacts_and_f_C():
 @pytest.mark.filterwarnings("error::UserWarning")   # no library warning reaches the user
 def test_stats_of_a_real_charged_run(tmp_path):
     """Two real runs of seed 1 (kappa_p = 1), 20 us each: launched 10 um above the wall it is still
-    one agglomerate at the end, with seed 1's own R_g and D_f (README, Agglomerates: 3.584, 2.86);
+    one agglomerate at the end, with seed 1's own R_g and D_f (docs/agglomerates.md: 3.584, 2.86);
     launched 1 um above it hits the wall at 4 us and breaks up, and Theta_fr is Eq. 25 of the
     fragments counted from the contact dump."""
     from lammps_plugin.runner import run_deck

@@ -1,13 +1,10 @@
-"""The paper's discretization (analysis/paper_bem.py), as a method point: right limits, slow convergence."""
+"""The paper's discretization (benchmarks/paper_bem.py), as a method point: right limits, slow convergence."""
 import math
-import sys
 
 import numpy as np
 import pytest
 
-from conftest import ROOT
 
-sys.path.insert(0, str(ROOT / "analysis"))
 import paper_bem  # noqa: E402
 
 RP = 10e-6

@@ -1,14 +1,12 @@
 """A charged agglomerate at rest (inputs/restructure.lmp): the contact forces it settles to (Fig. 9, Eq. 28)."""
-import sys
 
 import numpy as np
 import pytest
 
-from conftest import ROOT, INPUTS
+from conftest import INPUTS
 from lammps_plugin.runner import run_deck
 
-sys.path.insert(0, str(ROOT / "analysis"))
-import contact_force_pdf  # noqa: E402
+from lammps_plugin.postprocess import contact_force_pdf
 
 
 @pytest.fixture(scope="module")

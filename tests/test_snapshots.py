@@ -1,14 +1,12 @@
 """Fig. 5-style snapshots of a real run: frames nearest to the asked times, colours from the dumps."""
 import math
-import sys
 
 import numpy as np
 import pytest
 
-from conftest import ROOT, INPUTS
+from conftest import INPUTS
 
-sys.path.insert(0, str(ROOT / "analysis"))
-import snapshots  # noqa: E402
+from lammps_plugin.postprocess import snapshots
 
 
 @pytest.fixture(scope="module")

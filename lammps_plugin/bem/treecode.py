@@ -18,7 +18,7 @@ cell is O(theta^(p+1)) relative to its own contribution.
 tol -> (theta, p), calibrated on uniformly random points with random-sign charges
 (the hardest case: fields cancel) so that the global relative L2 error
 ||e_tree - e_direct|| / ||e_direct|| is <= tol; measured on 2,000 and 19,600
-points (see tests/test_bem_treecode.py and analysis/bem_benchmark.py):
+points (see tests/test_bem_treecode.py and benchmarks/bem_benchmark.py):
 
     tol >= 1e-2 : theta 0.6,  p 3   (err 4.5e-3)
     tol >= 1e-3 : theta 0.5,  p 5   (err 4.0e-4)
@@ -29,7 +29,7 @@ points (see tests/test_bem_treecode.py and analysis/bem_benchmark.py):
 
 Cost: each accepted cell costs O(p^3) (the recurrence), so at 19,600 points this
 particle-cluster treecode beats the (vectorised) direct sum only for tol >= ~1e-2
-on 2 cores; see analysis/bem_benchmark.py.  The BEM default path does not use it.
+on 2 cores; see benchmarks/bem_benchmark.py.  The BEM default path does not use it.
 
 Exclusion (BEM mode): each target may carry a list of spheres whose nodes must be
 skipped (its own sphere and the near spheres handled exactly).  A cell whose

@@ -6,7 +6,7 @@ Flat triangular patches (near-uniform Fibonacci points + scipy ConvexHull: 2n - 
 the field of Eq. 18 (all other patches).  Small systems only (dense O(N_tot^2)); used to put
 the paper's discretization on the error-vs-run-time plot next to lammps_plugin.bem.
 
-    python analysis/paper_bem.py     # two spheres, gap 0.06 r_p, kappa_p = 10: error vs patches
+    python benchmarks/paper_bem.py     # two spheres, gap 0.06 r_p, kappa_p = 10: error vs patches
 """
 from __future__ import annotations
 

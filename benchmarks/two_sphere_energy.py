@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """U_inter/U0 of two charged dielectric spheres against the gap d/r_p (paper Fig. 2b, Fig. 15).
 
-    python analysis/two_sphere_energy.py [--n-patches 392] [--csv out.csv] [--plot fig2b.png]
+    python benchmarks/two_sphere_energy.py [--n-patches 392] [--csv out.csv] [--plot fig2b.png]
 
 For kappa_p in {1, 4, 10}, like (sigma0, sigma0) and opposite (sigma0, -sigma0) charges,
 U0 = 2 pi r_p^3 sigma0^2 / eps0: the BEM (lammps_plugin.bem, default settings) beside the

@@ -1,12 +1,12 @@
 #!/usr/bin/env python3
 """Benchmark table against the performance targets of issue 7 (prints a table; not a test).
 
-    python analysis/bench_targets.py [--skip 3,4] [--full-impacts]
+    python benchmarks/bench_targets.py [--skip 3,4] [--full-impacts]
 
 1. one warm BEM update of the 50-sphere agglomerate (392 nodes, kappa_p = 10, tol 1e-4):
-   median of 20 (5 cold starts x 4 warm updates, analysis/bem_benchmark.py's workload);
+   median of 20 (5 cold starts x 4 warm updates, benchmarks/bem_benchmark.py's workload);
 2. point-field evaluation on the 19,600 nodes at ~1e-4: treecode vs fmm3dpy vs the direct
-   numba sum (analysis/treecode_vs_fmm3d.py's workload), and the particle-level path the
+   numba sum (benchmarks/treecode_vs_fmm3d.py's workload), and the particle-level path the
    solver uses instead (pair translations of the per-sphere expansions, one operator
    application = the field of all other spheres on every sphere);
 3. full impacts (0.085 s physical): with ``--full-impacts`` runs neutral (driver's stop
@@ -27,21 +27,17 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "analysis"))
+HERE = Path(__file__).resolve().parent
 
 CHILD = r"""
 import resource, sys, time, warnings, json
-sys.path.insert(0, {root!r}); sys.path.insert(0, {root!r} + "/analysis")
 import numpy as np
 warnings.simplefilter("ignore")
 t0 = time.perf_counter()
@@ -70,7 +66,7 @@ def child(n, steps, threads=None):
     if threads:
         env["NUMBA_NUM_THREADS"] = str(threads)
     out = subprocess.run([sys.executable, "-c", CHILD.format(root=str(ROOT), n=n, steps=steps)],
-                         capture_output=True, text=True, check=True, env=env)
+                         capture_output=True, text=True, check=True, env=env, cwd=HERE)  # imports bem_benchmark
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 

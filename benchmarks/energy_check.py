@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Energy conservation of a charged impact with damping, adhesion and friction switched off (issue 6).
 
-    python analysis/energy_check.py [--kappa-p 1] [--tmax 2e-5]
+    python benchmarks/energy_check.py [--kappa-p 1] [--tmax 2e-5]
 
 The impact deck runs with gamma = 0 (JKR -> Hertz), eta_pp = eta_pw = 0 (no damping),
 muF = 0 and theta_crit = 0 (no sliding, rolling or twisting resistance), so the total

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Force error of the truncated-polarization models against the exact solution (issue 13, part 3).
 
-    python analysis/multipole_truncation.py
+    python benchmarks/multipole_truncation.py
 
 Models: the point-charge model (no polarization: Coulomb forces of the free charges) and the
 spectral BEM truncated at degree L = 1 (charges + induced dipoles: the self-consistent

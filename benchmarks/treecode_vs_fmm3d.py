@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Point-field evaluation: numba direct sum vs our treecode vs fmm3dpy (FMM3D), same points.
 
-    python analysis/treecode_vs_fmm3d.py [--repeats 5]
+    python benchmarks/treecode_vs_fmm3d.py [--repeats 5]
 
 The 19,600 surface nodes of the 50-sphere agglomerate (seed 1, 392 nodes per sphere) carry
 random-sign charges; E(x_i) = sum_{j != i} q_j (x_i - x_j)/(4 pi |x_i - x_j|^3).  Relative L2

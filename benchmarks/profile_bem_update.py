@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Where the time of one BEM update goes (issue 7): cProfile of warm updates, before and after.
 
-    python analysis/profile_bem_update.py [--updates 20] [--n-patches 392] [--top 8]
+    python benchmarks/profile_bem_update.py [--updates 20] [--n-patches 392] [--top 8]
 
-The DEM-like workload of analysis/bem_benchmark.py: the 50-sphere agglomerate of seed 1
+The DEM-like workload of benchmarks/bem_benchmark.py: the 50-sphere agglomerate of seed 1
 (kappa_p = 10, exponential charges), each update moves every sphere by ~0.35 % r_p and
 warm-starts from the previous one.  Profiles the previous path (far_field = 'sampled':
 discrete M2L by sampling + projection, nodal force field) and the default (rotation-based
@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 
 def workload():

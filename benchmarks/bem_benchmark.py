@@ -1,4 +1,4 @@
-"""Timing and accuracy of lammps_plugin.bem (run: .venv/bin/python analysis/bem_benchmark.py).
+"""Timing and accuracy of lammps_plugin.bem (run: .venv/bin/python benchmarks/bem_benchmark.py).
 
 Table 0: two-sphere force error vs the exact reference (reference.py) over the
 brief's table (gaps 0.06, 0.1, 0.5, 2 r_p; kappa_p 4, 10; charges (1,-1), (1,3),
@@ -23,13 +23,9 @@ Table 2 (--treecode): treecode_field vs direct_field on the 50-sphere node set.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from lammps_plugin.bem import EPS0, Solver, direct_field, solve, treecode_field  # noqa: E402
 from lammps_plugin.bem.mesh import sphere_grid  # noqa: E402

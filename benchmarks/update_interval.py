@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Error of holding the BEM forces for N DEM steps, measured on the dynamics (issue 6).
 
-    python analysis/update_interval.py [--tmax 1e-5] [--kappa-p 10] [--intervals 1,10,20,40,80]
+    python benchmarks/update_interval.py [--tmax 1e-5] [--kappa-p 10] [--intervals 1,10,20,40,80]
 
 A short charged impact (agglomerate seed 1, v_im = 0.25 m/s, gap0 = 0.1 um so that the
 impact happens inside the window, exponential charges seed 1) is run with the BEM updated

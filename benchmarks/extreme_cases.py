@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Numerical stability on stiff and extreme cases (issue 6, second half): a Markdown table.
 
-    python analysis/extreme_cases.py [--quick] [--out docs/extreme_cases.md]
+    python benchmarks/extreme_cases.py [--quick] [--out docs/extreme_cases.md]
 
 Each case ends in a result checked against a reference or in a clear error that names the
 limit -- never NaN, a hang or a silently wrong number.  Columns: what was run, what

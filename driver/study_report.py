@@ -1,0 +1,284 @@
+#!/usr/bin/env python3
+"""Tables and figures of the full-length study (issue 13) from its committed results tables.
+
+    python3 driver/study_report.py [--out docs/study]
+
+Reads only what the sweeps committed (never a run folder): ``docs/study/runs.csv`` (the
+paper's study, ``inputs/sweeps/paper_study.json``), ``multipoles.csv`` (κ_p = 10 with the
+polarization truncated at L = 1, 2, 5, ``multipoles.json``), ``multipoles_rest.csv`` (the
+agglomerate at rest per model, ``multipoles_rest.json``), ``adapt_check.csv`` (the adaptive
+rule against the fixed 40-step rule, ``adapt_check.json``), the N_agg(t) series in
+``nagg/`` and the final contact forces in ``fn/``.  Writes ``tables.md`` and the figures
+(Figs. 6, 7a, 7b, 9, 11a, 11b and the multipole figures) into ``--out``; missing tables are
+skipped, so it runs on a study in progress (each table says how many runs it holds).
+
+± is the standard error of the mean over the runs of a cell (impact points × charge
+realizations); a difference is "resolved" when it exceeds twice its combined standard error.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _bootstrap  # noqa: E402
+
+_bootstrap.reexec_in_venv()
+
+import numpy as np  # noqa: E402
+
+ROOT = _bootstrap.ROOT
+READINGS = (("0.85ms", "0.85 ms"), ("5ms", "5 ms"), ("85ms", "85 ms"))
+
+
+def ok_rows(path: Path) -> list[dict]:
+    from lammps_plugin.sweep import read_table
+
+    return [r for r in read_table(path).values() if r.get("status") == "ok"] if path.exists() else []
+
+
+def fmt(m, se, digits=2):
+    if not np.isfinite(m):
+        return "–"
+    return f"{m:.{digits}f} ± {se:.{digits}f}" if np.isfinite(se) else f"{m:.{digits}f}"
+
+
+def vals(rows, key):
+    x = np.array([float(r[key]) if r.get(key, "") not in ("", None) else np.nan for r in rows])
+    return x[np.isfinite(x)]
+
+
+def mean_se(rows, key):
+    x = vals(rows, key)
+    if not x.size:
+        return np.nan, np.nan
+    return float(x.mean()), float(x.std(ddof=1) / np.sqrt(x.size)) if x.size > 1 else np.nan
+
+
+def _label(case: str) -> str:
+    """Plain-text case label for the markdown tables: 'neutral', 'κp = 10' for kp10."""
+    return f"κp = {case[2:]}" if case.startswith("kp") else case
+
+
+def study_tables(rows, out: Path) -> list[str]:
+    from lammps_plugin.sweep import _case_order, aggregate, plot
+
+    lines = []
+    agg = aggregate(rows)
+    cases = sorted({r["case"] for r in rows}, key=_case_order)
+    vims = sorted({float(r["vim"]) for r in rows})
+    lines += [f"## The study at the paper's settings ({len(rows)} runs)", "",
+              "Θ_fr at the end of the run (85 ms; neutral runs end earlier by the stop rule, see "
+              "docs/output.md), ± standard error over the runs of the cell; in brackets the number of runs; "
+              "ΔΘ_fr = Θ_fr,neutral − Θ_fr,case (Eq. 26), `*` where it exceeds twice its standard error.", ""]
+    lines.append("| v_im [m/s] | " + " | ".join(f"Θ_fr {_label(c)}" for c in cases) + " | "
+                 + " | ".join(f"ΔΘ {_label(c)}" for c in cases if c != "neutral") + " |")
+    lines.append("|---|" + "---|" * (2 * len(cases) - 1))
+    by = {(a["vim"], a["case"]): a for a in agg}
+    for v in vims:
+        cells = []
+        for c in cases:
+            a = by.get((v, c))
+            cells.append(f"{fmt(a['theta_fr_mean'], a['theta_fr_sem'])} ({a['n_runs']})" if a else "–")
+        for c in cases:
+            if c == "neutral":
+                continue
+            a = by.get((v, c))
+            if not a or not np.isfinite(a["delta_theta_fr"]):
+                cells.append("–")
+                continue
+            star = "*" if np.isfinite(a["delta_theta_fr_sem"]) and a["delta_theta_fr"] > 2 * a["delta_theta_fr_sem"] else ""
+            cells.append(fmt(a["delta_theta_fr"], a["delta_theta_fr_sem"]) + star)
+        lines.append(f"| {v:g} | " + " | ".join(cells) + " |")
+    lines += ["", "### The time axis: Θ_fr and ΔΘ_fr read at 0.85 ms, 5 ms and 85 ms", "",
+              "| v_im | case | " + " | ".join(f"Θ_fr({t})" for _, t in READINGS) + " | "
+              + " | ".join(f"ΔΘ({t})" for _, t in READINGS) + " | N_agg peak time [ms] |",
+              "|---|---|" + "---|" * (2 * len(READINGS) + 1)]
+    for v in vims:
+        for c in cases:
+            a = by.get((v, c))
+            if not a:
+                continue
+            th = [fmt(a[f"theta_fr_{k}_mean"], a[f"theta_fr_{k}_sem"]) for k, _ in READINGS]
+            dth = ["–" if c == "neutral" else fmt(a[f"delta_theta_fr_{k}"], a[f"delta_theta_fr_{k}_sem"])
+                   for k, _ in READINGS]
+            lines.append(f"| {v:g} | {_label(c)} | " + " | ".join(th + dth)
+                         + f" | {fmt(1e3 * a['t_nagg_max_s_mean'], 1e3 * a['t_nagg_max_s_sem'], 2)} |")
+    lines += ["", "### Contacts, energy, structure", "",
+              "| v_im | case | f_C,id | f_C,op | ΔU/U0 | D_f (runs with a fit) | largest fragment |",
+              "|---|---|---|---|---|---|---|"]
+    for v in vims:
+        for c in cases:
+            sel = [r for r in rows if float(r["vim"]) == v and r["case"] == c]
+            if not sel:
+                continue
+            df = vals(sel, "df_largest")
+            lines.append(f"| {v:g} | {_label(c)} | {fmt(*mean_se(sel, 'f_C_id'))} | {fmt(*mean_se(sel, 'f_C_op'))} | "
+                         f"{fmt(*mean_se(sel, 'dU_over_U0'))} | "
+                         f"{fmt(*mean_se([r for r in sel if r.get('df_largest') not in ('', 'nan')], 'df_largest'))} "
+                         f"({df.size}) | {fmt(*mean_se(sel, 'largest_fragment'), 1)} |")
+    lines += ["", "### Cost of one run (wall time on one core of this 2-core machine, two runs at a time)", "",
+              "| case | runs | wall time [s]: mean | min | max | BEM solves: mean |", "|---|---|---|---|---|---|"]
+    for c in cases:
+        sel = [r for r in rows if r["case"] == c]
+        w = vals(sel, "wall_time_s")
+        n = vals(sel, "n_bem_updates")
+        lines.append(f"| {_label(c)} | {len(sel)} | {w.mean():.0f} | {w.min():.0f} | {w.max():.0f} | {n.mean():.0f} |")
+    lines.append(f"| all | {len(rows)} | total {vals(rows, 'wall_time_s').sum() / 3600:.2f} core-h | | | |")
+    paths = plot(agg, out)
+    lines += ["", "Figures: " + ", ".join(f"`{p.name}`" for p in paths), ""]
+    return lines
+
+
+def nagg_figure(out: Path, names: dict[str, str], title: str, path: Path) -> Path | None:
+    """N_agg(t) of the named runs (label -> run name) from the committed series, log time axis,
+    with the three readings marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.2, 3.6))
+    found = False
+    for label, name in names.items():
+        f = out / "nagg" / f"{name}.csv"
+        if not f.exists():
+            continue
+        a = np.loadtxt(f, delimiter=",", skiprows=1, ndmin=2)
+        t = np.maximum(a[:, 0], 1e-6)
+        ax.step(np.append(t, 0.085) * 1e3, np.append(a[:, 1], a[-1, 1]), where="post", label=label)
+        found = True
+    if not found:
+        plt.close(fig)
+        return None
+    for t in (0.85, 5, 85):
+        ax.axvline(t, color="grey", lw=0.6, ls=":")
+    ax.set_xscale("log")
+    ax.set_xlim(1e-2, 90)
+    ax.set_xlabel("t [ms] (dotted: 0.85, 5, 85 ms)")
+    ax.set_ylabel("$N_{agg}$")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path
+
+
+def multipole_tables(main_rows, mp_rows, out: Path) -> list[str]:
+    """κ_p = 10 with the polarization truncated at L = 1, 2, 5 against the full L = 13 (the study's
+    kp10 runs) and the point-charge model (the study's kp1 runs: κ_p = κ_0, same charges)."""
+    models = [("point charges (κp = κ0)", "kp1", main_rows), ("L = 1 (dipoles)", "L1", mp_rows),
+              ("L = 2", "L2", mp_rows), ("L = 5", "L5", mp_rows), ("L = 13 (full)", "kp10", main_rows)]
+    vims = sorted({float(r["vim"]) for r in mp_rows})
+    lines = ["## Truncated multipoles: κ_p = 10, charge realization 1, impact points 0–2", "",
+             "| v_im | model | runs | Θ_fr | f_C,id | f_C,op | N_agg(0.85 ms) | N_agg(5 ms) | N_agg(85 ms) | "
+             "wall time [s] | BEM solves |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for v in vims:
+        for label, case, rows in models:
+            sel = [r for r in rows if r["case"] == case and float(r["vim"]) == v
+                   and str(r.get("charge_seed", "1")) in ("1", "1.0")]
+            if not sel:
+                continue
+            lines.append(f"| {v:g} | {label} | {len(sel)} | {fmt(*mean_se(sel, 'theta_fr'))} | "
+                         f"{fmt(*mean_se(sel, 'f_C_id'))} | {fmt(*mean_se(sel, 'f_C_op'))} | "
+                         f"{fmt(*mean_se(sel, 'n_agg_t0.85ms'), 1)} | {fmt(*mean_se(sel, 'n_agg_t5ms'), 1)} | "
+                         f"{fmt(*mean_se(sel, 'n_agg_t85ms'), 1)} | {vals(sel, 'wall_time_s').mean():.0f} | "
+                         f"{vals(sel, 'n_bem_updates').mean():.0f} |")
+        names = {}
+        for label, case, rows in models:
+            name = next((r["name"] for r in rows if r["case"] == case and float(r["vim"]) == v
+                         and str(r.get("rot")) in ("0", "0.0") and str(r.get("charge_seed", "1")) in ("1", "1.0")), None)
+            if name:
+                names[label] = name
+        p = nagg_figure(out, names, f"$\\kappa_p$ = 10 models, $v_{{im}}$ = {v:g} m/s, impact point 0",
+                        out / f"multipoles_nagg_v{v:g}.png")
+        if p:
+            lines.append(f"\nFigure: `{p.name}`")
+    lines.append("")
+    return lines
+
+
+def rest_tables(rows, out: Path) -> list[str]:
+    """Fig. 9 per model: the PDF of F_n/F_C of the agglomerate at rest, pooled over the charge
+    realizations, from the committed fn/ files."""
+    from lammps_plugin.postprocess import contact_force_pdf
+
+    labels = {"point": "point charges (κp = κ0 = 1)", "L1": "κp = 10, L = 1", "L2": "κp = 10, L = 2",
+              "L5": "κp = 10, L = 5", "L13": "κp = 10, L = 13 (full)", "kp4": "κp = 4, L = 13"}
+    pooled, nruns, cost = {}, {}, {}
+    for r in rows:
+        f = out / "fn" / f"{r['name']}.csv"
+        if f.exists():
+            pooled.setdefault(labels.get(r["case"], r["case"]), []).append(np.loadtxt(f, skiprows=1, ndmin=1))
+            nruns[labels.get(r["case"], r["case"])] = nruns.get(labels.get(r["case"], r["case"]), 0) + 1
+            cost.setdefault(labels.get(r["case"], r["case"]), []).append(float(r["wall_time_s"]))
+    if not pooled:
+        return []
+    pooled = {k: np.concatenate(v) for k, v in pooled.items()}
+    lines = ["## Fig. 9 per model: contact forces of the agglomerate at rest (0.3 ms)", "",
+             "| model | runs | contacts | mean F_n/F_C | std | compressive | 95th pct of \\|F_n\\|/F_C | wall time [s] |",
+             "|---|---|---|---|---|---|---|---|"]
+    order = list(labels.values())
+    for k in sorted(pooled, key=lambda k: order.index(k) if k in order else 99):
+        fn = pooled[k]
+        lines.append(f"| {k} | {nruns[k]} | {fn.size} | {fn.mean():.2e} | {fn.std():.2e} | {(fn > 0).mean():.2f} | "
+                     f"{np.percentile(np.abs(fn), 95):.2e} | {np.mean(cost[k]):.0f} |")
+    contact_force_pdf.plot(pooled, out / "fig9_contact_force_pdf_models.png")
+    lines += ["", "Figure: `fig9_contact_force_pdf_models.png`", ""]
+    return lines
+
+
+def adapt_tables(rows) -> list[str]:
+    if not rows:
+        return []
+    lines = ["## The adaptive rule against the fixed 40-step rule (κ_p = 10, 392 nodes, 5 ms)", "",
+             "| v_im | rot | Θ_fr adapt | Θ_fr fixed 40 | solves adapt | solves fixed | wall adapt [s] | wall fixed [s] |",
+             "|---|---|---|---|---|---|---|---|"]
+    key = {(r["vim"], r["rot"], r["case"]): r for r in rows}
+    diffs = []
+    for v, rot in sorted({(r["vim"], r["rot"]) for r in rows}, key=lambda k: (float(k[0]), k[1])):
+        a, f = key.get((v, rot, "adapt")), key.get((v, rot, "fixed40"))
+        g = lambda r, k, d=3: f"{float(r[k]):.{d}f}" if r else "–"  # noqa: E731
+        lines.append(f"| {v} | {rot} | {g(a, 'theta_fr')} | {g(f, 'theta_fr')} | {g(a, 'n_bem_updates', 0)} | "
+                     f"{g(f, 'n_bem_updates', 0)} | {g(a, 'wall_time_s', 0)} | {g(f, 'wall_time_s', 0)} |")
+        if a and f:
+            diffs.append(float(a["theta_fr"]) - float(f["theta_fr"]))
+    if diffs:
+        d = np.array(diffs)
+        se = d.std(ddof=1) / np.sqrt(d.size) if d.size > 1 else float("nan")
+        lines += ["", f"Θ_fr(adapt) − Θ_fr(fixed 40) over {d.size} paired runs: mean {d.mean():+.3f} ± {se:.3f}, "
+                  f"max |Δ| {np.abs(d).max():.3f}.", ""]
+    return lines
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default=str(ROOT / "docs" / "study"))
+    a = p.parse_args(argv)
+    out = Path(a.out)
+    main_rows = ok_rows(out / "runs.csv")
+    lines = ["# Full-length study: generated tables", "",
+             "Generated by `python3 driver/study_report.py` from the committed tables in this folder; "
+             "the narrative is in docs/study.md.", ""]
+    if main_rows:
+        lines += study_tables(main_rows, out)
+        p6 = nagg_figure(out, {c: f"{c}__rot0_vim0.2" if c == "neutral" else f"{c}__charge_seed1_rot0_vim0.2"
+                               for c in ("neutral", "kp1", "kp4", "kp10")},
+                         "Fig. 6: $v_{im}$ = 0.2 m/s, impact point 0, charge realization 1", out / "fig6_nagg_v0.2.png")
+        if p6:
+            lines += [f"Figure: `{p6.name}`", ""]
+    mp = ok_rows(out / "multipoles.csv")
+    if mp:
+        lines += multipole_tables(main_rows, mp, out)
+    lines += rest_tables(ok_rows(out / "multipoles_rest.csv"), out)
+    lines += adapt_tables(ok_rows(out / "adapt_check.csv"))
+    (out / "tables.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"written: {out / 'tables.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

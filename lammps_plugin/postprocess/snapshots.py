@@ -1,0 +1,158 @@
+"""Snapshots of an impact run (the paper's Fig. 5): the particles at chosen times, with the wall.
+
+    python analysis/snapshots.py RUN_FOLDER [--times 0 1e-4 5e-3] [--color charge|fragment]
+                                 [--out snapshots.png] [--gif run.gif]
+
+Reads ``atoms.dump`` (positions, radii, charges) and ``contacts.dump`` (the contact list, for
+fragments) of one run folder; for each requested time [s] the nearest dumped frame is drawn
+in 3D, spheres at their collision radius r_pc, the wall z = 0 as a grey plane.  Colour:
+``charge`` = the free surface charge density of each particle, sigma_f/sigma0 = q/(4 pi r_p^2
+sigma0) (Eq. 23's variable; the paper colours the total, free + bound, density of the BEM
+solution), or ``fragment`` = one colour per fragment (LAMMPS's contact list, as clusters.py).
+``--gif`` writes every dumped frame as an animated GIF (matplotlib + Pillow).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+
+def atom_frames(path: Path):
+    """Yield (step, columns, rows sorted by id) of a LAMMPS text dump (per-atom dumps have the
+    layout of the local dumps clusters.read_local_dump reads)."""
+    from . import clusters
+
+    for step, cols, rows in clusters.read_local_dump(path):
+        yield step, cols, rows[np.argsort(rows[:, cols.index("id")])]
+
+
+class Snapshots:
+    """Frames of one run folder, nearest to requested times, with their colours."""
+
+    def __init__(self, run_dir):
+        self.run = Path(run_dir)
+        s = json.loads((self.run / "summary.json").read_text())
+        if s.get("status") == "failed":
+            raise ValueError(f"run folder {self.run} holds a failed run ({s.get('error')})")
+        v = s["variables"]
+        self.dt = float(s["dt_s"])
+        self.rp, self.sigma0 = float(v["rp"]), float(v.get("sigma0", 5e-6))
+        self.frames = list(atom_frames(self.run / "atoms.dump"))
+        if not self.frames:
+            raise ValueError(f"{self.run / 'atoms.dump'} holds no frame")
+        self._contacts = None
+
+    def nearest(self, t: float):
+        k = int(np.argmin([abs(step * self.dt - t) for step, _, _ in self.frames]))
+        return self.frames[k]
+
+    def colours(self, step, cols, rows, mode):
+        if mode == "charge":
+            if "q" not in cols:
+                raise ValueError("--color charge needs a q column in atoms.dump (charged runs)")
+            sigma = rows[:, cols.index("q")] / (4 * math.pi * self.rp**2 * self.sigma0)
+            return sigma, "coolwarm", r"$\sigma_f/\sigma_0$"
+        from . import clusters
+
+        if self._contacts is None:
+            self._contacts = {st: (c, r) for st, c, r in clusters.read_local_dump(self.run / "contacts.dump")}
+        c, r = self._contacts[step]
+        _, labels = clusters.n_clusters(clusters.bonds(c, r), len(rows))
+        return labels.astype(float), "tab20", "fragment"
+
+    def draw(self, ax, frame, mode, lim):
+        step, cols, rows = frame
+        x, y, z = (rows[:, cols.index(k)] for k in ("x", "y", "z"))
+        r = rows[:, cols.index("radius")]
+        values, cmap, label = self.colours(step, cols, rows, mode)
+        kw = dict(vmin=-3, vmax=3) if mode == "charge" else dict(vmin=0, vmax=19)
+        size = (r / lim) ** 2 * 2.5e4        # marker area ~ projected sphere at this zoom
+        sc = ax.scatter(x * 1e6, y * 1e6, z * 1e6, c=values, cmap=cmap, s=size, depthshade=True,
+                        edgecolors="k", linewidths=0.2, **kw)
+        g = np.linspace(-lim, lim, 2) * 1e6
+        gx, gy = np.meshgrid(g, g)
+        ax.plot_surface(gx, gy, np.zeros_like(gx), color="0.7", alpha=0.4)
+        ax.set_xlim(-lim * 1e6, lim * 1e6)
+        ax.set_ylim(-lim * 1e6, lim * 1e6)
+        ax.set_zlim(0, 2 * lim * 1e6)
+        ax.set_xlabel("x [µm]")
+        ax.set_ylabel("y [µm]")
+        ax.set_zlabel("z [µm]")
+        ax.set_title(f"t = {step * self.dt * 1e3:.3g} ms")
+        return sc, label
+
+    def extent(self, frames) -> float:
+        """Half-width of the view [m]: everything of the chosen frames, at least 6 r."""
+        m = 0.0
+        for _, cols, rows in frames:
+            xyz = rows[:, [cols.index(k) for k in ("x", "y")]]
+            m = max(m, np.abs(xyz).max(), rows[:, cols.index("z")].max() / 2)
+        return max(m * 1.1, 6 * 10.3e-6)
+
+
+def render(run, times, mode, out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    snap = Snapshots(run)
+    frames = [snap.nearest(t) for t in times]
+    fig = plt.figure(figsize=(3.6 * len(frames) + 0.8, 3.8))
+    sc = label = None
+    for k, fr in enumerate(frames):   # each panel zoomed on its own frame (fragments fly apart)
+        ax = fig.add_subplot(1, len(frames), k + 1, projection="3d")
+        ax.view_init(elev=12, azim=-60)
+        sc, label = snap.draw(ax, fr, mode, snap.extent([fr]))
+    fig.subplots_adjust(left=0.0, right=0.9, bottom=0.05, top=0.92, wspace=0.05)
+    fig.colorbar(sc, ax=fig.axes, shrink=0.6, label=label, pad=0.02)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def animate(run, mode, out, fps=8):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    snap = Snapshots(run)
+    lim = snap.extent(snap.frames)
+    fig = plt.figure(figsize=(4.6, 4.4))
+    ax = fig.add_subplot(projection="3d")
+
+    def frame(k):
+        ax.clear()
+        ax.view_init(elev=12, azim=-60)
+        snap.draw(ax, snap.frames[k], mode, lim)
+
+    FuncAnimation(fig, frame, frames=len(snap.frames)).save(out, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run")
+    p.add_argument("--times", type=float, nargs="+", default=[0.0, 1e-4, 1e-3])
+    p.add_argument("--color", choices=("charge", "fragment"), default="charge")
+    p.add_argument("--out", default=None, help="PNG (default: RUN/snapshots.png)")
+    p.add_argument("--gif", default=None, help="also write every frame as an animated GIF")
+    a = p.parse_args(argv)
+    try:
+        print(render(a.run, a.times, a.color, a.out or str(Path(a.run) / "snapshots.png")))
+        if a.gif:
+            print(animate(a.run, a.color, a.gif))
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
