@@ -64,7 +64,6 @@ RANGES = {
 
 _VAR_RE = re.compile(r"^\s*variable\s+(\S+)\s+index\s+(.*?)\s*(#.*)?$")
 _INCLUDE_RE = re.compile(r"^\s*include\s+(\S+)")
-_RUN_RE = re.compile(r"^\s*run\s+(\S+)(.*)$")
 
 
 class DeckError(ValueError):
@@ -104,8 +103,9 @@ def deck_variables(deck: Path, inputs_dir: Path = INPUTS_DIR) -> dict[str, str]:
             if m and m.group(1) not in out:
                 out[m.group(1)] = m.group(2).split()[0] if m.group(2) else ""
             m = _INCLUDE_RE.match(line)
-            if m:
-                scan(Path(_substitute(m.group(1), {"inputs": str(inputs_dir)})))
+            if m:   # relative names: next to the including file (as lammps_plugin.deck reads them)
+                inc = Path(_substitute(m.group(1), {"inputs": str(inputs_dir)}))
+                scan(inc if inc.is_absolute() else path.parent / inc)
 
     scan(deck)
     return out
@@ -242,30 +242,28 @@ def _run_in(out_dir, deck, values, variables, plugin, progress, chunks, allow_la
             load(lmp, plugin)
         for k, v in {**variables, "inputs": str(inputs_dir)}.items():
             lmp.command(f"variable {k} index {v}")
-        steps_run = 0
-        checked = False
-        coupling = None
-        for line in _join_continuations(deck.read_text()):
-            m = _RUN_RE.match(line)
-            if not m:
-                if line.strip():
-                    lmp.command(line)
-                continue
-            nsteps = _expand_int(lmp, m.group(1))
-            if not checked:
-                _check_setup(lmp, values, allow_large_dt)
-                if lmp.has_id("fix", "bem"):  # the deck declared the electrostatics callback
-                    from .coupling import attach  # neutral scenes never import the BEM
+        state = {"steps": 0, "checked": False, "coupling": None}
 
-                    coupling = attach(lmp, "bem")
-                    if checkpoint is not None and (out_dir / "bem_state.npz").exists():
-                        coupling.load_state(out_dir / "bem_state.npz")
-                if setup_hook is not None:
-                    setup_hook(lmp)
-                checked = True
+        def on_run(n_token: str, extra: str) -> None:
+            """Every run of the deck, wherever it sits (lammps_plugin.deck): set-up checks and the
+            callback before the first one (and as soon as a run finds fix bem), then the run in
+            chunks with progress, stop rule and checkpoints."""
+            nsteps = int(round(float(n_token)))
+            first = not state["checked"]
+            if first:
+                _check_setup(lmp, values, allow_large_dt)
+                state["checked"] = True
+            if state["coupling"] is None and lmp.has_id("fix", "bem"):  # the deck declared the callback
+                from .coupling import attach  # neutral scenes never import the BEM
+
+                state["coupling"] = attach(lmp, "bem")
+                if checkpoint is not None and (out_dir / "bem_state.npz").exists():
+                    state["coupling"].load_state(out_dir / "bem_state.npz")
+            if first and setup_hook is not None:
+                setup_hook(lmp)
+            coupling = state["coupling"]
             # the deck's stop policy: equal-style `settle` [s] if it defines one
             settle = float(lmp.extract_variable("settle")) if lmp.has_id("variable", "settle") else 0.0
-            extra = m.group(2)
             if re.search(r"\bupto\b", extra):  # run N upto: N is a target step
                 extra = re.sub(r"\bupto\b", "", extra)
                 nsteps -= int(lmp.get_thermo("step"))
@@ -273,8 +271,16 @@ def _run_in(out_dir, deck, values, variables, plugin, progress, chunks, allow_la
             if checkpoint_every > 0:
                 saver = _Checkpointer(lmp, out_dir, deck, {k: v for k, v in variables.items() if k != "resume"},
                                       coupling, checkpoint_every)
-            steps_run += _chunked_run(lmp, nsteps, extra, chunks, progress, settle,
-                                      coupling.raise_if_failed if coupling else None, saver)
+            state["steps"] += _chunked_run(lmp, nsteps, extra, chunks, progress, settle,
+                                           coupling.raise_if_failed if coupling else None, saver)
+
+        from .deck import DeckSyntaxError, Interpreter
+
+        try:
+            Interpreter(lmp, on_run).run_file(deck)
+        except DeckSyntaxError as exc:
+            raise DeckError(f"deck {deck.name}: {exc}") from None
+        steps_run, coupling = state["steps"], state["coupling"]
         wall = time.perf_counter() - t0
         summary = _summary(lmp, deck, values, variables, steps_run, wall)
         if coupling is not None:
@@ -319,14 +325,6 @@ def _resolve_contact(variables: dict, values: dict, accepted: dict, verbose: boo
             want = "lammps"
     variables["contact"] = values["contact"] = want
     return plugin
-
-
-def _expand_int(lmp, token: str) -> int:
-    """Let LAMMPS expand ``${v}`` / ``$(expr)`` in a run length and return it."""
-    lmp.command(f'variable __runsteps string "{token}"')
-    value = lmp.extract_variable("__runsteps")
-    lmp.command("variable __runsteps delete")
-    return int(round(float(value)))
 
 
 SETTLE_KE_RTOL = 1e-3
