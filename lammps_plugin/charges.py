@@ -31,8 +31,10 @@ def exponential_surface_charges(n: int, sigma0: float, seed: int) -> np.ndarray:
     return magnitude * rng.permutation(signs)
 
 
-def net_charges(sigma_f: np.ndarray, rp: float) -> np.ndarray:
-    """q_i = 4 pi r_p^2 sigma_f,i [C]."""
-    if not rp > 0:
-        raise ValueError(f"rp must be > 0 m, got {rp}")
+def net_charges(sigma_f: np.ndarray, rp) -> np.ndarray:
+    """q_i = 4 pi r_p,i^2 sigma_f,i [C]: Eq. 23's density on each particle's surface; ``rp`` [m]
+    is one radius for all or one per particle."""
+    rp = np.asarray(rp, dtype=float)
+    if not np.all(rp > 0):
+        raise ValueError(f"rp must be > 0 m, got {rp.min() if rp.size else rp}")
     return 4.0 * math.pi * rp * rp * np.asarray(sigma_f, dtype=float)

@@ -59,9 +59,10 @@ class PatchIntersectionError(RuntimeError):
 
 
 @njit(cache=True)
-def coulomb_pairs(x, q, kappa_0):
+def coulomb_pairs(x, q, kappa_0, radii):
     """Exact forces [N], interaction energy [J] of uniformly charged spheres with kappa_p = kappa_0,
-    and the closest pair (i, j, distance [m]), each pair visited once.
+    and the pair with the smallest gap between its patch shells (radii [m]): (i, j, centre
+    distance [m], surface gap [m]), each pair visited once.
 
     F_i = sum_j q_i q_j (x_i - x_j) / (4 pi eps0 kappa_0 |x_i - x_j|^3);
     U_inter = sum_{i<j} q_i q_j / (4 pi eps0 kappa_0 |x_i - x_j|)  (Eq. D3 for point charges).
@@ -70,7 +71,7 @@ def coulomb_pairs(x, q, kappa_0):
     frc = np.zeros((n, 3))
     c = 1.0 / (4.0 * math.pi * EPS0 * kappa_0)
     energy = 0.0
-    best = np.inf
+    best = gap = np.inf
     bi = bj = -1
     for i in range(n):
         for j in range(i + 1, n):
@@ -79,8 +80,9 @@ def coulomb_pairs(x, q, kappa_0):
             dz = x[i, 2] - x[j, 2]
             r2 = dx * dx + dy * dy + dz * dz
             r = math.sqrt(r2)
-            if r < best:
-                best, bi, bj = r, i, j
+            g = r - radii[i] - radii[j]
+            if g < gap:
+                best, gap, bi, bj = r, g, i, j
             qq = c * q[i] * q[j]
             s = qq / (r2 * r)
             frc[i, 0] += s * dx
@@ -90,13 +92,13 @@ def coulomb_pairs(x, q, kappa_0):
             frc[j, 1] -= s * dy
             frc[j, 2] -= s * dz
             energy += qq / r
-    return frc, energy, bi, bj, best
+    return frc, energy, bi, bj, best, gap
 
 
 @njit(cache=True)
 def coulomb_forces(x, q, kappa_0):
     """(forces [N], U_inter [J]) of :func:`coulomb_pairs`."""
-    frc, energy, _, _, _ = coulomb_pairs(x, q, kappa_0)
+    frc, energy, _, _, _, _ = coulomb_pairs(x, q, kappa_0, np.zeros(x.shape[0]))
     return frc, energy
 
 
@@ -115,17 +117,17 @@ def gather(x, tag, order, ids, pos):
 
 
 @njit(cache=True)
-def coulomb_update(x, tag, order, ids, q, kappa_0, min_distance, pos, f):
+def coulomb_update(x, tag, order, ids, q, kappa_0, radii, pos, f):
     """The whole Coulomb-mode callback in one call: :func:`gather`, :func:`coulomb_pairs`,
     the forces written into LAMMPS's array ``f`` (:func:`scatter_rows`).
 
     Returns (status, i, j, d, U_inter): status 0 = done; -2 = LAMMPS reordered its atoms (the
-    caller rebuilds ``order``); -3 = the closest pair (i, j) at distance d [m] is nearer than
-    ``min_distance`` (patch shells intersect); -4 = a non-finite force (nothing written)."""
+    caller rebuilds ``order``); -3 = the patch shells (``radii`` [m]) of the pair (i, j) at
+    centre distance d [m] intersect; -4 = a non-finite force (nothing written)."""
     if not gather(x, tag, order, ids, pos):
         return -2, -1, -1, 0.0, 0.0
-    frc, energy, bi, bj, best = coulomb_pairs(pos, q, kappa_0)
-    if best < min_distance:
+    frc, energy, bi, bj, best, gap = coulomb_pairs(pos, q, kappa_0, radii)
+    if gap < 0.0:
         return -3, bi, bj, best, 0.0
     if not math.isfinite(energy) or not np.all(np.isfinite(frc)):
         return -4, -1, -1, best, energy
@@ -134,25 +136,25 @@ def coulomb_update(x, tag, order, ids, q, kappa_0, min_distance, pos, f):
 
 
 @njit(cache=True)
-def sorted_positions(x, tag, order, ids, pos):
-    """:func:`gather`, then the closest pair (i, j, distance) [m]; i = -2 if LAMMPS reordered
-    its atoms (the caller rebuilds ``order``)."""
+def sorted_positions(x, tag, order, ids, pos, radii):
+    """:func:`gather`, then the pair of smallest patch-shell gap (i, j, centre distance, gap) [m];
+    i = -2 if LAMMPS reordered its atoms (the caller rebuilds ``order``)."""
     if not gather(x, tag, order, ids, pos):
-        return -2, -2, 0.0
+        return -2, -2, 0.0, 0.0
     if ids.shape[0] < 2:
-        return -1, -1, np.inf
-    return closest_pair(pos)
+        return -1, -1, np.inf, np.inf
+    return closest_pair(pos, radii)
 
 
 @njit(cache=True)
-def gather_and_hold(x, tag, order, ids, pos, pos_last, forces_last, inv_d2, labels, R, eps, min_distance, f):
-    """A held-forces callback in one call: :func:`sorted_positions`, then (unless the closest
-    pair is nearer than ``min_distance`` or LAMMPS reordered its atoms: i = -2)
-    :func:`update_rule.hold`.  Returns (i, j, d, m)."""
-    i, j, d = sorted_positions(x, tag, order, ids, pos)
-    if i == -2 or d < min_distance:
-        return i, j, d, np.inf
-    return i, j, d, update_rule.hold(pos, pos_last, forces_last, inv_d2, labels, R, eps, order, f)
+def gather_and_hold(x, tag, order, ids, pos, pos_last, forces_last, inv_d2, labels, R, eps, radii, f):
+    """A held-forces callback in one call: :func:`sorted_positions`, then (unless two patch
+    shells intersect or LAMMPS reordered its atoms: i = -2) :func:`update_rule.hold`.
+    Returns (i, j, d, gap, m)."""
+    i, j, d, gap = sorted_positions(x, tag, order, ids, pos, radii)
+    if i == -2 or gap < 0.0:
+        return i, j, d, gap, np.inf
+    return i, j, d, gap, update_rule.hold(pos, pos_last, forces_last, inv_d2, labels, R, eps, order, f)
 
 
 @njit(cache=True)
@@ -165,17 +167,31 @@ def scatter_rows(src, order, dst):
 
 
 @njit(cache=True)
-def closest_pair(x):
-    """(i, j, distance) of the closest pair of centres (O(N^2); N ~ 50-1000)."""
+def closest_pair(x, radii):
+    """(i, j, centre distance, surface gap) [m] of the pair whose spheres (``radii`` [m]) are
+    closest surface to surface (O(N^2); N ~ 50-1000)."""
     n = x.shape[0]
-    best = np.inf
     bi = bj = -1
+    uniform = True
+    for k in range(n):
+        uniform = uniform and radii[k] == radii[0]
+    if uniform:             # equal radii: the closest centres, no square root per pair
+        best = np.inf
+        for i in range(n):
+            for j in range(i + 1, n):
+                d2 = (x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2
+                if d2 < best:
+                    best, bi, bj = d2, i, j
+        d = math.sqrt(best)
+        return bi, bj, d, d - 2.0 * radii[0]
+    best = gap = np.inf
     for i in range(n):
         for j in range(i + 1, n):
-            d2 = (x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2
-            if d2 < best:
-                best, bi, bj = d2, i, j
-    return bi, bj, math.sqrt(best)
+            d = math.sqrt((x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2)
+            g = d - radii[i] - radii[j]
+            if g < gap:
+                best, gap, bi, bj = d, g, i, j
+    return bi, bj, best, gap
 
 
 @dataclass
@@ -189,7 +205,8 @@ class BEMSettings:
     every: int = 40              # update interval [DEM steps]
     sigma0: float = 5e-6         # characteristic charge density [C/m^2]
     charge_seed: int = 1         # realization of Eq. 23
-    rp: float = 10e-6            # patch-shell radius [m]
+    rp: float = 10e-6            # patch-shell radius [m] (every particle's unless the data file's radii differ)
+    dbl: float = 0.3e-6          # buffer-shell thickness [m]: patch radius = LAMMPS radius - dbl
     adapt: float = 0.0           # adaptive rule (update_rule.py): re-solve only when the pair
                                  # motion measure reaches this; 0 = at every callback
 
@@ -204,7 +221,7 @@ class BEMSettings:
         s = cls()
         names = dict(kappa_p="kappa_p", kappa_0="kappa_0", n_patches="npatch", tol="gmres_tol",
                      every="bem_every", sigma0="sigma0", charge_seed="charge_seed", rp="rp",
-                     adapt="bem_adapt")
+                     adapt="bem_adapt", dbl="dbl")
         for attr, name in names.items():
             val = var(name, getattr(s, attr))
             setattr(s, attr, int(round(val)) if attr in ("n_patches", "every", "charge_seed") else val)
@@ -216,7 +233,7 @@ class BEMSettings:
                   ("npatch", self.n_patches >= 2, ">= 2"), ("gmres_tol", 0 < self.tol < 1, "in (0, 1)"),
                   ("bem_every", self.every >= 1, ">= 1"), ("sigma0", self.sigma0 >= 0, ">= 0 C/m^2"),
                   ("charge_seed", self.charge_seed >= 0, ">= 0"),
-                  ("rp", self.rp > 0, "> 0 m"), ("bem_adapt", 0 <= self.adapt <= 0.1, "in [0, 0.1]")]
+                  ("rp", self.rp > 0, "> 0 m"), ("dbl", self.dbl >= 0, ">= 0 m"), ("bem_adapt", 0 <= self.adapt <= 0.1, "in [0, 0.1]")]
         for name, ok, allowed in checks:
             value = getattr(self, {"npatch": "n_patches", "gmres_tol": "tol", "bem_every": "every",
                                    "bem_adapt": "adapt"}.get(name, name))
@@ -234,6 +251,7 @@ class Coupling:
     ids: np.ndarray        # atom ids, sorted
     charges: np.ndarray    # net free charges q [C] in the order of ``ids``
     mode: str
+    patch_radii: np.ndarray | None = None   # patch-shell radius r_p,i of each particle [m], id order
     solver: object = None
     error: Exception | None = None
     n_updates: int = 0
@@ -252,9 +270,10 @@ class Coupling:
     _pair_scales: np.ndarray | None = None     # update_rule.pair_scales at the last solve
 
     def _intersection(self, ntimestep, i, j, d):
+        a = self.patch_radii
         raise PatchIntersectionError(
             f"step {ntimestep}: patch shells of atoms {self.ids[i]} and {self.ids[j]} intersect "
-            f"(centre distance {d:.6g} m < 2 rp = {2 * self.settings.rp:.6g} m; contact overlap exceeds "
+            f"(centre distance {d:.6g} m < r_p,i + r_p,j = {a[i] + a[j]:.6g} m; contact overlap exceeds "
             f"2 dbl: the double-shell model needs a thicker buffer or a smaller impact velocity)")
 
     def _fail(self, exc, f):
@@ -273,7 +292,7 @@ class Coupling:
             if nlocal != len(self.ids):
                 raise RuntimeError(f"step {ntimestep}: {nlocal} local atoms, {len(self.ids)} attached "
                                    "(atoms lost, or LAMMPS on several ranks)")
-            args = (self.charges, self.settings.kappa_0, 2.0 * self.settings.rp, self._pos, f)
+            args = (self.charges, self.settings.kappa_0, self.patch_radii, self._pos, f)
             status, i, j, d, energy = coulomb_update(x, tag, self._order, self.ids, *args)
             if status == -2:                               # LAMMPS reordered its atoms
                 self._order = np.ascontiguousarray(np.argsort(np.asarray(tag[:nlocal])), dtype=np.int64)
@@ -296,17 +315,17 @@ class Coupling:
     def _gather(self, ntimestep, nlocal, tag, x, f, holding):
         """Positions by id into ``self._pos``, the closest pair, and with ``holding`` the
         adaptive rule's measure m (forces written into ``f`` if held): one numba call.
-        Returns (i, j, d, m); rebuilds the id order once if LAMMPS reordered its atoms."""
+        Returns (i, j, d, gap, m); rebuilds the id order once if LAMMPS reordered its atoms."""
         for attempt in range(2):
             if holding:
-                i, j, d, m = gather_and_hold(x, tag, self._order, self.ids, self._pos, self.last_positions,
-                                             self.last_forces, self._pair_scales, self.last_fragments,
-                                             self._rotations, self.settings.adapt, 2.0 * self.settings.rp, f)
+                i, j, d, gap, m = gather_and_hold(x, tag, self._order, self.ids, self._pos, self.last_positions,
+                                                  self.last_forces, self._pair_scales, self.last_fragments,
+                                                  self._rotations, self.settings.adapt, self.patch_radii, f)
             else:
-                i, j, d = sorted_positions(x, tag, self._order, self.ids, self._pos)
+                i, j, d, gap = sorted_positions(x, tag, self._order, self.ids, self._pos, self.patch_radii)
                 m = np.inf
             if i != -2:
-                return i, j, d, m
+                return i, j, d, gap, m
             self._order = np.ascontiguousarray(np.argsort(np.asarray(tag[:nlocal])), dtype=np.int64)
         raise RuntimeError(f"step {ntimestep}: the local atoms are not the attached ones "
                            "(the BEM coupling needs every atom on one rank)")
@@ -347,8 +366,8 @@ class Coupling:
             pos = self._pos
             adapt = self.settings.adapt
             holding = adapt > 0.0 and self.last_forces is not None and nlocal > 1
-            i, j, d, m = self._gather(ntimestep, nlocal, tag, x, f, holding)
-            if d < 2.0 * self.settings.rp:
+            i, j, d, gap, m = self._gather(ntimestep, nlocal, tag, x, f, holding)
+            if gap < 0.0:
                 self._intersection(ntimestep, i, j, d)
             if holding:
                 if m < adapt:                              # nothing deformed enough: forces held
@@ -369,8 +388,8 @@ class Coupling:
             if adapt > 0.0:
                 self.last_forces = forces
                 self.last_positions = pos.copy()
-                self._pair_scales = update_rule.pair_scales(self.last_positions, self._radii, self.settings.rp)
-                self.last_fragments = update_rule.fragments(pos, self._radii, self.settings.rp)
+                self._pair_scales = update_rule.pair_scales(self.last_positions, self.patch_radii, self.settings.rp)
+                self.last_fragments = update_rule.fragments(pos, self.patch_radii, self.settings.rp)
                 self._rotations = update_rule.identity_rotations(int(self.last_fragments.max()) + 1)
             # per-update stats for thermo, as internal variables the deck declares (BEM solves
             # only: a Coulomb update has no GMRES and takes microseconds)
@@ -403,11 +422,6 @@ class Coupling:
         attach): the Python wrapper's argument checks cost more than the Coulomb forces."""
         return self.lmp.lib.lammps_fix_external_set_energy_global
 
-    @cached_property
-    def _radii(self) -> np.ndarray:
-        """Patch radii by id order [m] (built once: the callback runs every few steps)."""
-        return np.full(len(self.ids), self.settings.rp)
-
     def compute(self, pos: np.ndarray):
         """Forces (N, 3) [N] and U_inter [J] at sorted-by-id positions ``pos`` [m]."""
         q = self.charges
@@ -435,13 +449,18 @@ class Coupling:
     def save_state(self, path):
         """Charges by id and the last BEM solution (the warm start), for restarts."""
         warm = getattr(self.solver, "_x", None) if self.solver is not None else None
-        np.savez(path, ids=self.ids, q=self.charges, n_updates=self.n_updates,
+        np.savez(path, ids=self.ids, q=self.charges, n_updates=self.n_updates, n_skipped=self.n_skipped,
+                 bem_time_s=self.bem_time_s, iterations=np.asarray(self.iterations, dtype=np.int64),
+                 residuals=np.asarray(self.residuals, dtype=float),
                  warm=np.zeros(0) if warm is None else np.asarray(warm))
 
     def load_state(self, path):
         d = np.load(path)
         self.ids, self.charges = np.array(d["ids"]), np.array(d["q"], dtype=float)
         self.n_updates = int(d["n_updates"])
+        if "n_skipped" in d:        # the counts of the session(s) before the checkpoint
+            self.n_skipped, self.bem_time_s = int(d["n_skipped"]), float(d["bem_time_s"])
+            self.iterations, self.residuals = list(d["iterations"]), list(d["residuals"])
         if self.solver is not None and d["warm"].size:
             self.solver._x = np.array(d["warm"])
 
@@ -457,6 +476,22 @@ def choose_mode(kappa_p: float, kappa_0: float, external_field=None) -> str:
     return "bem"
 
 
+def patch_shell_radii(radius: np.ndarray, settings: BEMSettings, ids: np.ndarray) -> np.ndarray:
+    """Patch-shell radius r_p,i = r_pc,i - dbl of each particle [m] from LAMMPS's (collision)
+    radius (double-shell model, Sec. II D 3).  Particles of the deck's own size (r_pc = rp + dbl
+    to 1e-9) get exactly ``rp``; a polydisperse data file keeps its radii.  Raises ValueError
+    naming the atom if a radius leaves no patch shell."""
+    a = radius - settings.dbl
+    same = np.abs(radius - (settings.rp + settings.dbl)) <= 1e-9 * (settings.rp + settings.dbl)
+    a[same] = settings.rp
+    bad = np.flatnonzero(~(a > 0) | ~np.isfinite(a))
+    if bad.size:
+        k = int(bad[0])
+        raise ValueError(f"radius of atom {ids[k]}: {radius[k]:.6g} m leaves no patch shell (buffer dbl = "
+                         f"{settings.dbl:.6g} m); allowed: radius > dbl")
+    return np.ascontiguousarray(a)
+
+
 def attach(lmp, fix_id: str = "bem", settings: BEMSettings | None = None) -> Coupling:
     """Assign charges (Eq. 23) and register the BEM callback on ``fix external`` ``fix_id``."""
     settings = settings or BEMSettings.from_lammps(lmp)
@@ -466,6 +501,8 @@ def attach(lmp, fix_id: str = "bem", settings: BEMSettings | None = None) -> Cou
     nlocal = lmp.extract_global("nlocal")
     ids = np.array(lmp.numpy.extract_atom("id")[:nlocal], dtype=np.int64)
     order = np.argsort(ids)
+    patch_radii = patch_shell_radii(np.array(lmp.numpy.extract_atom("radius")[:nlocal], dtype=float)[order],
+                                    settings, ids[order])
     qarr = lmp.numpy.extract_atom("q")
     if qarr is None:
         raise ValueError("the deck must define per-atom charges: `fix qprop all property/atom q ghost yes`")
@@ -474,16 +511,15 @@ def attach(lmp, fix_id: str = "bem", settings: BEMSettings | None = None) -> Cou
         q_sorted = np.array(qarr[:nlocal], dtype=float)[order]
     else:  # the exponential distribution of Eq. 23, one realization per charge_seed
         sigma_f = exponential_surface_charges(len(ids), settings.sigma0, settings.charge_seed)
-        q_sorted = net_charges(sigma_f, settings.rp)
+        q_sorted = net_charges(sigma_f, patch_radii)   # Eq. 23 is a density on each particle's own surface
         qarr[:nlocal][order] = q_sorted
     mode = choose_mode(settings.kappa_p, settings.kappa_0)
     coupling = Coupling(lmp=lmp, fix_id=fix_id, settings=settings, ids=ids[order],
-                        charges=np.ascontiguousarray(q_sorted, dtype=float), mode=mode)
+                        charges=np.ascontiguousarray(q_sorted, dtype=float), mode=mode, patch_radii=patch_radii)
     if mode == "bem":
         from . import bem  # imported only when a scene needs it
 
-        radii = np.full(len(ids), settings.rp)
-        coupling.solver = bem.Solver(radii, q_sorted, settings.kappa_p, settings.kappa_0,
+        coupling.solver = bem.Solver(patch_radii, q_sorted, settings.kappa_p, settings.kappa_0,
                                      n_patches=settings.n_patches, tol=settings.tol)
     coupling.report_stats = all(lmp.has_id("variable", v) for v in ("bem_iter", "bem_res", "bem_sec"))
     register_raw_callback(lmp, fix_id, coupling)

@@ -188,6 +188,7 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
                 raise DeckError(f"{name}: value {raw!r} is out of range; allowed: {allowed}")
 
     plugin = _resolve_contact(variables, values, accepted, verbose=progress)
+    _resolve_radii(variables, values, accepted)
 
     # material overrides invalidate the calibrated damping of `contact lammps` unless given
     if any(k in variables for k in MATERIAL_VARS) and not ({"eta_pp", "eta_pw"} & set(variables)) \
@@ -242,7 +243,9 @@ def _run_in(out_dir, deck, values, variables, plugin, progress, chunks, allow_la
             load(lmp, plugin)
         for k, v in {**variables, "inputs": str(inputs_dir)}.items():
             lmp.command(f"variable {k} index {v}")
-        state = {"steps": 0, "checked": False, "coupling": None}
+        # a resumed run continues the counts of the session(s) before the checkpoint
+        state = {"steps": 0, "checked": False, "coupling": None,
+                 "start_step": int(checkpoint.get("start_step", 0)) if checkpoint else None}
 
         def on_run(n_token: str, extra: str) -> None:
             """Every run of the deck, wherever it sits (lammps_plugin.deck): set-up checks and the
@@ -250,6 +253,8 @@ def _run_in(out_dir, deck, values, variables, plugin, progress, chunks, allow_la
             chunks with progress, stop rule and checkpoints."""
             nsteps = int(round(float(n_token)))
             first = not state["checked"]
+            if state["start_step"] is None:
+                state["start_step"] = int(lmp.get_thermo("step"))
             if first:
                 _check_setup(lmp, values, allow_large_dt)
                 state["checked"] = True
@@ -270,7 +275,8 @@ def _run_in(out_dir, deck, values, variables, plugin, progress, chunks, allow_la
             saver = None
             if checkpoint_every > 0:
                 saver = _Checkpointer(lmp, out_dir, deck, {k: v for k, v in variables.items() if k != "resume"},
-                                      coupling, checkpoint_every)
+                                      coupling, checkpoint_every, state["start_step"],
+                                      t0 - (float(checkpoint.get("wall_s", 0.0)) if checkpoint else 0.0))
             state["steps"] += _chunked_run(lmp, nsteps, extra, chunks, progress, settle,
                                            coupling.raise_if_failed if coupling else None, saver)
 
@@ -282,7 +288,12 @@ def _run_in(out_dir, deck, values, variables, plugin, progress, chunks, allow_la
             raise DeckError(f"deck {deck.name}: {exc}") from None
         steps_run, coupling = state["steps"], state["coupling"]
         wall = time.perf_counter() - t0
+        if checkpoint is not None:   # the whole run: the steps and wall time before the checkpoint too
+            steps_run += int(checkpoint["step"]) - int(checkpoint.get("start_step", 0))
+            wall += float(checkpoint.get("wall_s", 0.0))
         summary = _summary(lmp, deck, values, variables, steps_run, wall)
+        if checkpoint is not None:
+            summary["resumed_from_step"] = int(checkpoint["step"])
         if coupling is not None:
             summary.update(coupling.stats())
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -294,6 +305,45 @@ def _run_in(out_dir, deck, values, variables, plugin, progress, chunks, allow_la
 
 
 CONTACT_MODELS = ("marshall", "lammps")
+
+
+def data_file_radii(path) -> np.ndarray | None:
+    """Particle radii [m] in the Atoms section of a LAMMPS data file of atom_style sphere
+    (columns id type diameter density x y z ...), None if the file has another layout."""
+    lines = Path(path).read_text().splitlines()
+    natoms = next((int(ln.split()[0]) for ln in lines[:40] if ln.strip().endswith(" atoms")), None)
+    start = next((k for k, ln in enumerate(lines) if ln.split()[:1] == ["Atoms"]), None)
+    if natoms is None or start is None:
+        return None
+    if "#" in lines[start] and lines[start].split("#", 1)[1].strip() not in ("", "sphere"):
+        return None
+    rows = [ln.split() for ln in lines[start + 1:] if ln.strip()][:natoms]
+    try:
+        return 0.5 * np.array([float(r[2]) for r in rows])
+    except (IndexError, ValueError):
+        return None
+
+
+def _resolve_radii(variables: dict, values: dict, accepted: dict) -> None:
+    """Settle ``radii`` (rp|data|auto, inputs/radii.lmp): ``auto`` becomes ``data`` when the
+    data file's radii differ from each other (a polydisperse agglomerate: never silently made
+    monodisperse) and ``rp`` when they are all equal.  A polydisperse file needs the plugin's
+    contact law (``contact lammps`` has one calibrated damping for one radius)."""
+    if "radii" not in accepted:
+        return
+    want = values.get("radii", "auto")
+    if want not in ("rp", "data", "auto"):
+        raise DeckError(f"radii: value {want!r} is not allowed; allowed: rp, data, auto")
+    data = values.get("data")
+    r = data_file_radii(_substitute(data, values)) if data else None
+    poly = r is not None and r.size > 1 and float(r.max() - r.min()) > 1e-9 * float(r.max())
+    if want == "auto":
+        want = "data" if poly or r is None else "rp"
+    if want == "data" and poly and values.get("contact") == "lammps":
+        raise DeckError(f"radii: the data file {Path(_substitute(data, values)).name} holds particles of "
+                        f"{r.size} radii between {r.min():.4g} and {r.max():.4g} m, which needs contact marshall "
+                        "(contact lammps has one damping calibrated for one radius)")
+    variables["radii"] = values["radii"] = want
 
 
 def _resolve_contact(variables: dict, values: dict, accepted: dict, verbose: bool = True):
@@ -418,6 +468,8 @@ def _check_setup(lmp, values: dict, allow_large_dt: bool) -> None:
     needed = ("rp", "dbl", "rho", "E", "nu")
     if all(_float_or_none(values.get(k)) for k in needed):
         params = {k: float(values[k]) for k in needed}
+        if len(r) and r.min() - params["dbl"] > 0:    # the smallest particle collides fastest
+            params["rp"] = min(params["rp"], float(r.min()) - params["dbl"])
         vmax = float(np.sqrt((v**2).sum(axis=1)).max()) if len(v) else 0.0
         v_c = max(vmax, 0.1)
         tau = collision_time(v_c, params)
@@ -450,9 +502,12 @@ def _summary(lmp, deck: Path, values: dict, overrides: dict, steps: int, wall: f
 class _Checkpointer:
     """Writes a restartable checkpoint every ``every`` chunks (atomic: json last)."""
 
-    def __init__(self, lmp, out_dir: Path, deck: Path, overrides: dict, coupling, every: int):
+    def __init__(self, lmp, out_dir: Path, deck: Path, overrides: dict, coupling, every: int,
+                 start_step: int = 0, t_origin: float | None = None):
         self.lmp, self.out_dir, self.deck, self.overrides = lmp, Path(out_dir), deck, overrides
         self.coupling, self.every, self.count = coupling, every, 0
+        self.start_step = start_step            # the step the whole run began at
+        self.t_origin = time.perf_counter() if t_origin is None else t_origin   # its wall-clock origin
 
     def chunk_done(self):
         self.count += 1
@@ -464,7 +519,8 @@ class _Checkpointer:
         if self.coupling is not None:
             self.coupling.save_state(self.out_dir / "bem_state.npz")
         os.replace(tmp, self.out_dir / "checkpoint.restart")
-        info = {"step": step, "deck": str(self.deck), "overrides": self.overrides}
+        info = {"step": step, "deck": str(self.deck), "overrides": self.overrides, "start_step": self.start_step,
+                "wall_s": time.perf_counter() - self.t_origin}
         (self.out_dir / "checkpoint.json.tmp").write_text(json.dumps(info, indent=2))
         os.replace(self.out_dir / "checkpoint.json.tmp", self.out_dir / "checkpoint.json")
 

@@ -58,6 +58,19 @@ def test_kill_and_resume_gives_the_same_end_state(tmp_path):
     x_ref, x_cut = a_ref[:, 2:5], a_cut[:, 2:5]
     assert np.abs(x_cut - x_ref).max() <= 1e-6 * np.abs(x_ref).max()
     np.testing.assert_allclose(a_cut[:, -1], a_ref[:, -1], rtol=0, atol=0)  # charges restored
+    # the resumed run's summary and analysis cover the whole run, not the part after the checkpoint
+    import json
+
+    from lammps_plugin.postprocess.impact_stats import ImpactStats
+
+    s_ref, s_cut = (json.loads((r / "summary.json").read_text()) for r in (ref, cut))
+    assert s_cut["steps"] == s_ref["steps"] == 160000 and s_cut["resumed_from_step"] >= 48000
+    assert s_cut["physical_time_s"] == s_ref["physical_time_s"]
+    assert abs(s_cut["n_bem_updates"] - s_ref["n_bem_updates"]) <= 3           # setup calls of each session
+    assert s_cut["wall_time_s"] > 0.3 * s_ref["wall_time_s"]
+    st_ref, st_cut = ImpactStats(ref).run().results, ImpactStats(cut).run().results
+    assert st_cut["t_end_s"] == st_ref["t_end_s"]
+    assert abs(st_cut["dU_over_U0"] - st_ref["dU_over_U0"]) <= 1e-6 * max(1.0, abs(st_ref["dU_over_U0"]))
 
 
 def test_impact_dynamics_is_chaotic(tmp_path):

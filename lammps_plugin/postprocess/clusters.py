@@ -27,16 +27,21 @@ def read_local_dump(path):
     same layout, ``NUMBER OF ENTRIES``/``ATOMS``)."""
     with open(path) as fh:
         lines = iter(fh)
+        step = None
         for line in lines:
             if not line.startswith("ITEM: TIMESTEP"):
                 continue
-            step = int(next(lines))
-            next(lines)  # ITEM: NUMBER OF ENTRIES
-            n = int(next(lines))
-            for _ in range(4):  # box bounds
-                next(lines)
-            cols = next(lines).split()[2:]
-            rows = np.array([next(lines).split() for _ in range(n)], dtype=float).reshape(n, len(cols))
+            try:
+                step = int(next(lines))
+                next(lines)  # ITEM: NUMBER OF ENTRIES
+                n = int(next(lines))
+                for _ in range(4):  # box bounds
+                    next(lines)
+                cols = next(lines).split()[2:]
+                rows = np.array([next(lines).split() for _ in range(n)], dtype=float).reshape(n, len(cols))
+            except (StopIteration, ValueError):   # cut off (a killed run) or not a LAMMPS dump
+                where = f"the frame of step {step}" if step is not None else "its first frame"
+                raise ValueError(f"{path}: {where} is truncated or malformed") from None
             yield step, cols, rows
 
 

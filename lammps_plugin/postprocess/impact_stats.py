@@ -26,7 +26,10 @@ Rules (stated, and tested in tests/test_impact_stats.py):
   ``NAGG_TIMES_S``, and the time of the N_agg peak; a time after the run's end reads the last
   frame if the run was meant to reach it (tmax >= t: the driver's stop rule ended it because
   nothing changed any more), NaN otherwise;
-* normal contact forces F_n / F_C at the final frame, F_C = 3 pi gamma R, R = r_pc / 2.
+* normal contact forces F_n / F_C at the final frame, F_C = 3 pi gamma R of each pair,
+  R = r_i r_j/(r_i + r_j) (r_pc/2 for equal particles);
+* the atom count, radii and charges come from the dumps (``atoms.dump``, first frame); a
+  summary.json that disagrees is an error, as is a contact naming an atom the dumps lack.
 """
 from __future__ import annotations
 
@@ -34,6 +37,7 @@ import argparse
 import csv
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -49,22 +53,39 @@ READ_TIMES_S = {"0.85ms": 8.5e-4, "5ms": 5e-3, "85ms": 8.5e-2}
 NAGG_TIMES_S = (1e-4, 2e-4, 5e-4, 8.5e-4, 1e-3, 2e-3, 5e-3, 1e-2, 2e-2, 5e-2, 8.5e-2)
 
 
-def thermo_column(log: Path, name: str) -> np.ndarray:
-    """A thermo column of a LAMMPS log (all runs, duplicated chunk boundaries removed)."""
-    values, header, last_step = [], None, None
-    for line in log.read_text().splitlines():
-        parts = line.split()
-        if parts[:1] == ["Step"]:
-            header = parts
+def thermo(run_dir) -> dict[str, np.ndarray]:
+    """Thermo columns of a run folder over the whole run: ``log.lammps`` and, for a resumed run,
+    ``log.resume.lammps`` (read with the wheel's ``lammps.formats.LogFile``); steps repeated at
+    the driver's chunk boundaries are kept once, and a resumed session replaces what the first
+    one logged after its checkpoint."""
+    from lammps.formats import LogFile
+
+    cols: dict[str, list] = {}
+    last = -1
+    for name in ("log.lammps", "log.resume.lammps"):
+        path = Path(run_dir) / name
+        if not path.exists():
             continue
-        if header and len(parts) == len(header) and parts[0].isdigit():
-            step = int(parts[0])
-            if step != last_step and name in header:
-                values.append(float(parts[header.index(name)]))
-            last_step = step
-        elif parts[:1] == ["Loop"]:
-            header = None
-    return np.array(values)
+        runs = LogFile(str(path)).runs
+        if name == "log.resume.lammps" and runs and runs[0].get("Step"):
+            first = runs[0]["Step"][0]        # the checkpoint step: cut the first session there
+            keep = [k for k, st in enumerate(cols.get("Step", [])) if st < first]
+            cols = {key: [v[k] for k in keep] for key, v in cols.items()}
+            last = cols["Step"][-1] if cols.get("Step") else -1
+        for run in runs:
+            for k, step in enumerate(run.get("Step", [])):
+                if step <= last:
+                    continue
+                last = step
+                for key, values in run.items():
+                    cols.setdefault(key, []).append(values[k])
+    return {k: np.asarray(v, dtype=float) for k, v in cols.items()}
+
+
+def thermo_column(log: Path, name: str) -> np.ndarray:
+    """One thermo column of a run folder's log(s) (:func:`thermo`; ``log`` names the folder's
+    ``log.lammps``); empty if the run logged no such column."""
+    return thermo(Path(log).parent).get(name, np.zeros(0))
 
 
 class ImpactStats:
@@ -98,15 +119,27 @@ class ImpactStats:
         dt_ps = float(v.get("dump_every", 1)) * float(self.summary.get("dt_s", 1e-12)) * 1e12
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="Guessed all Masses to 1.0", category=UserWarning)
-            u = mda.Universe(str(self.run_dir / "atoms.dump"), format="LAMMPSDUMP", additional_columns=["q"],
-                             lammps_coordinate_convention="unscaled", dt=dt_ps)
+            warnings.filterwarnings("ignore", message="Set all atom types to 1", category=UserWarning)  # no type column
+            u = mda.Universe(str(self.run_dir / "atoms.dump"), format="LAMMPSDUMP",
+                             additional_columns=["q", "radius"], lammps_coordinate_convention="unscaled", dt=dt_ps)
         ts = u.trajectory[0]
+        ids = np.asarray(u.atoms.ids, dtype=np.int64)
+        # the atoms are what the dumps hold; a summary that disagrees belongs to another run
+        if len(ids) != self.n or set(ids.tolist()) != set(range(1, self.n + 1)):
+            raise ValueError(f"run folder {self.run_dir}: summary.json says {self.n} atoms (ids 1..{self.n}), "
+                             f"atoms.dump holds {len(ids)} (ids {ids.min()}..{ids.max()}); the summary does not "
+                             "belong to these dumps")
         q = np.zeros(self.n)
-        q[u.atoms.ids - 1] = ts.data["q"]
+        q[ids - 1] = ts.data["q"]
+        self.radii = np.zeros(self.n)        # collision radius r_pc,i of each atom [m], by id
+        self.radii[ids - 1] = ts.data["radius"]
         self.universe = u
         return q
 
     def _single_frame(self, step, cols, rows):
+        if rows.size and rows[:, :2].max() > self.n:
+            raise ValueError(f"run folder {self.run_dir}: contacts.dump at step {step} names atom "
+                             f"{int(rows[:, :2].max())}, but atoms.dump holds {self.n} atoms")
         b = clusters.bonds(cols, rows)
         self.steps.append(step)
         self.n_agg.append(clusters.n_clusters(b, self.n)[0])
@@ -148,15 +181,17 @@ class ImpactStats:
         from lammps_plugin.agglomerate import fractal_dimension, radius_of_gyration
 
         r["largest_fragment"] = int((labels == big).sum())
+        self.rpc = float(self.radii.mean())   # the collision radius (the mean one of a polydisperse run)
         r["rg_largest_over_rpc"] = radius_of_gyration(x[labels == big]) / self.rpc
         # mass-radius D_f (Sec. II E) of the largest fragment, where the fit means something
         if r["largest_fragment"] >= DF_MIN_PARTICLES and r["rg_largest_over_rpc"] + 1.0 >= DF_MIN_RANGE:
-            r["df_largest"], r["df_largest_se"] = fractal_dimension(x[labels == big],
-                                                                    np.full(r["largest_fragment"], self.rpc))
+            r["df_largest"], r["df_largest_se"] = fractal_dimension(x[labels == big], self.radii[labels == big])
         else:
             r["df_largest"] = r["df_largest_se"] = float("nan")
-        F_C = 3 * math.pi * self.gamma * self.rpc / 2
-        fn = rows[np.any(rows[:, 3:] != 0.0, axis=1), 3] / F_C
+        # F_C = 3 pi gamma R of each pair, R = r_i r_j / (r_i + r_j) (r_pc / 2 for equal particles)
+        live = np.any(rows[:, 3:] != 0.0, axis=1)
+        ri, rj = self.radii[rows[live, 0].astype(int) - 1], self.radii[rows[live, 1].astype(int) - 1]
+        fn = rows[live, 3] / (3 * math.pi * self.gamma * ri * rj / (ri + rj))
         self.fn_over_fc = fn
         r["fn_over_fc_median"] = float(np.median(fn)) if fn.size else float("nan")
 
@@ -199,7 +234,12 @@ def main(argv=None):
     p.add_argument("--csv")
     p.add_argument("--plot", help="PNG of N_agg(t) for the given runs (paper Fig. 6)")
     a = p.parse_args(argv)
-    stats = [ImpactStats(r).run() for r in a.runs]
+    try:
+        stats = [ImpactStats(r).run() for r in a.runs]
+    except (OSError, ValueError, KeyError) as exc:    # a bad or foreign run folder: one line
+        msg = f"{exc.filename}: {exc.strerror}" if isinstance(exc, OSError) and exc.filename else str(exc)
+        print(f"error: {msg}", file=sys.stderr)
+        return 2
     keys = ["vim", "rot", "charged", "kappa_p", "n_agg_max", "n_agg", "theta_fr", "f_C_id", "f_C_op", "dU_over_U0",
             "rg_largest_over_rpc", "df_largest"]
     print(" ".join(f"{k:>11}" for k in keys))
