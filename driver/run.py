@@ -46,8 +46,10 @@ def main(argv=None) -> int:
     from lammps_plugin.runner import DeckError, deck_variables, run_deck
 
     deck = Path(args.deck) if args.deck else DEFAULT_DECK
-    variables = {} if args.deck else dict(DEFAULT_VARS)
+    variables = {} if args.deck or args.resume else dict(DEFAULT_VARS)
     variables.update({k: v for k, v in args.var})
+    if args.resume and not args.deck:
+        deck = None            # the checkpoint's own deck
     if args.list_vars:
         for k, v in sorted(deck_variables(deck.resolve()).items()):
             print(f"{k:14s} {v}")
@@ -70,7 +72,7 @@ def main(argv=None) -> int:
         print(f"error: the run failed: {exc}" + (f" (run folder: {where})" if where else ""), file=sys.stderr)
         return 1
     s = res.summary
-    print(f"{deck.name}: {s['steps']} steps, {s['physical_time_s']:.4g} s physical, "
+    print(f"{Path(s['deck']).name}: {s['steps']} steps, {s['physical_time_s']:.4g} s physical, "
           f"{s['wall_time_s']:.1f} s wall ({s['us_per_step'] or 0:.2f} us/step)")
     print(f"results in {res.out_dir}")
     return 0

@@ -60,7 +60,24 @@ RANGES = {
     "seed": (lambda x: x >= 1 and x == int(x), "an integer >= 1"),
     "eta_pp": (lambda x: x >= 0, ">= 0 kg/s"),
     "eta_pw": (lambda x: x >= 0, ">= 0 kg/s"),
+    "dump_every": (lambda x: x >= 1 and x == int(x), "an integer >= 1 (steps)"),
+    "thermo_every": (lambda x: x >= 1 and x == int(x), "an integer >= 1 (steps)"),
+    "gap0": (lambda x: x >= 0, ">= 0 m"),
+    "settle_window": (lambda x: x == -1 or x >= 0, "-1 (auto) or >= 0 s"),
+    "d0": (lambda x: x > 0, "> 0 m"),
+    "v0": (lambda x: x >= 0, ">= 0 m/s"),
+    "sigma1": (lambda x: True, "a finite number [C/m^2]"),
+    "sigma2": (lambda x: True, "a finite number [C/m^2]"),
+    "ncoll": (lambda x: x > 0, "> 0 collision times"),
+    "phi0": (lambda x: 0 < x < 0.64, "in (0, 0.64) (a random packing's solid fraction)"),
+    "gload": (lambda x: x >= 0, ">= 0 g"),
+    "tpack": (lambda x: x >= 0, ">= 0 s"),
+    "trelax": (lambda x: x > 0, "> 0 s"),
+    "kestop": (lambda x: x > 0, "> 0 J"),
 }
+#: deck variables that take one of a few words
+CHOICES = {"target": ("pair", "wall"), "charges": ("deck", "eq23"), "radii": ("rp", "data", "auto"),
+           "contact": ("marshall", "lammps")}
 
 _VAR_RE = re.compile(r"^\s*variable\s+(\S+)\s+index\s+(.*?)\s*(#.*)?$")
 _INCLUDE_RE = re.compile(r"^\s*include\s+(\S+)")
@@ -138,6 +155,12 @@ class RunResult:
     coupling: object = field(repr=False, default=None)
 
 
+def _same_value(a, b) -> bool:
+    """Two variable values equal as a deck reads them (numbers as numbers)."""
+    x, y = _float_or_none(a), _float_or_none(b)
+    return x == y if x is not None and y is not None else str(a) == str(b)
+
+
 def _float_or_none(x):
     try:
         return float(x)
@@ -154,22 +177,38 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
     ``setup_hook(lmp)`` is called just before the first ``run``.
     ``checkpoint_every`` > 0: every that many chunks write ``checkpoint.restart`` (LAMMPS),
     ``bem_state.npz`` (charges, last BEM solution) and ``checkpoint.json`` into ``out_dir``.
-    ``resume``: continue the run in ``out_dir`` from its checkpoint (same variables; the
-    deck must accept ``resume``, as ``inputs/impact.lmp`` does); dumps are cut back to the
-    checkpoint step and appended to.  Returns the folder and the summary; with
+    ``resume``: continue the run in ``out_dir`` from its checkpoint (its deck when ``deck`` is
+    None, its variables: any given one must equal the checkpoint's; the deck must accept
+    ``resume``, as ``inputs/impact.lmp`` does); dumps are cut back to the checkpoint step and
+    appended to; a finished run is refused.  Returns the folder and the summary; with
     ``keep_open`` the LAMMPS instance stays alive in ``result.lmp`` for inspection.
     """
-    deck = Path(deck).resolve()
-    if not deck.exists():
-        raise DeckError(f"deck: file {deck} does not exist")
     variables = {k: str(v) for k, v in (variables or {}).items()}
     checkpoint = None
+    if deck is None and not resume:
+        raise DeckError("deck: no deck given")
     if resume:
         if out_dir is None or not (Path(out_dir) / "checkpoint.json").exists():
             raise DeckError(f"resume: no checkpoint.json in {out_dir}; run with checkpoint_every > 0 first")
+        done = Path(out_dir) / "summary.json"
+        if done.exists() and json.loads(done.read_text()).get("status") == "ok":
+            raise DeckError(f"resume: the run in {out_dir} has finished (summary.json); nothing to resume")
         checkpoint = json.loads((Path(out_dir) / "checkpoint.json").read_text())
+        if deck is None:
+            deck = checkpoint["deck"]
+        elif Path(deck).resolve() != Path(checkpoint["deck"]).resolve():
+            raise DeckError(f"resume: the checkpoint in {out_dir} is of deck {checkpoint['deck']}, not {deck}")
+        for k, v in variables.items():   # a resumed run keeps its variables: a different one is a mistake
+            old = checkpoint["overrides"].get(k)
+            if old is None or not _same_value(old, v):
+                raise DeckError(f"resume: {k} = {v} differs from the checkpoint's "
+                                f"{k} = {old if old is not None else '(deck default)'}; a resumed run keeps its variables")
         variables = dict(checkpoint["overrides"])
         variables["resume"] = str(Path(out_dir).resolve() / "checkpoint.restart")
+    deck = Path(deck).resolve()
+    if not deck.exists():
+        raise DeckError(f"deck: file {deck} does not exist")
+    if checkpoint is not None:
         _truncate_dumps(Path(out_dir), checkpoint["step"])
     accepted = deck_variables(deck, inputs_dir)
     unknown = sorted(set(variables) - set(accepted) - {"inputs"})
@@ -186,6 +225,8 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
             x = _float_or_none(raw)
             if x is None or not math.isfinite(x) or not test(x):
                 raise DeckError(f"{name}: value {raw!r} is out of range; allowed: {allowed}")
+        if name in CHOICES and name in accepted and raw not in CHOICES[name]:
+            raise DeckError(f"{name}: value {raw!r} is not allowed; allowed: {', '.join(CHOICES[name])}")
 
     plugin = _resolve_contact(variables, values, accepted, verbose=progress)
     _resolve_radii(variables, values, accepted)

@@ -147,3 +147,32 @@ def test_a_failed_run_says_so(tmp_path):
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert out.stderr.strip() == ("error: npatch: value '100' is out of range; allowed: 2 (L+1)^2 with L >= 1 "
                                   "(the spectral grid): 8, 18, 32, 50, 72, 98, ..., 392, ...")
+
+
+FREE_FORM = {"data", "out", "resume"}     # file names (a data file must exist: checked)
+BAD_VALUE = {"E": 0, "bem_adapt": 0.5, "bem_every": 2.5, "charge_seed": -1, "charged": 2, "dbl": -1e-7, "dtC": 0,
+             "e_rest": 1.5, "eta_pp": -1, "eta_pw": -1, "gamma": -0.01, "gmres_tol": 1, "kappa_0": 0, "kappa_p": -2,
+             "muF": -0.1, "np": 0, "npatch": 100, "nu": 0.5, "rho": 0, "rot": 3, "rp": 0, "seed": 0, "sigma0": -1e-6,
+             "theta_crit": -1, "tmax": 0, "vim": 0, "vrel": -1, "dump_every": 0, "thermo_every": 1.5, "gap0": -1e-6,
+             "settle_window": -2, "d0": 0, "v0": -1, "sigma1": "nan", "sigma2": "inf", "ncoll": 0, "phi0": 0.7,
+             "gload": -1, "tpack": -1, "trelax": 0, "kestop": 0,
+             "target": "floor", "charges": "random", "radii": "big", "contact": "hertz"}
+
+
+def test_every_deck_variable_is_checked():
+    """Each variable of each shipped deck has a range, a list of words, or is a file name."""
+    from lammps_plugin.runner import CHOICES, RANGES, deck_variables
+
+    for deck in sorted(INPUTS_DIR.glob("*.lmp")):
+        unchecked = set(deck_variables(deck)) - set(RANGES) - set(CHOICES) - FREE_FORM
+        assert not unchecked, (deck.name, unchecked)
+    assert set(BAD_VALUE) == set(RANGES) | set(CHOICES)
+
+
+@pytest.mark.parametrize("name", sorted(BAD_VALUE))
+def test_every_out_of_range_value_is_one_clear_error(tmp_path, name):
+    from lammps_plugin.runner import deck_variables
+
+    deck = next(d for d in sorted(INPUTS_DIR.glob("*.lmp")) if name in deck_variables(d))
+    with pytest.raises(DeckError, match=rf"^{name}: value '{BAD_VALUE[name]}' is (out of range|not allowed); allowed: "):
+        run_deck(deck, {name: BAD_VALUE[name]}, tmp_path, progress=False)
