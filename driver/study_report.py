@@ -29,7 +29,7 @@ _bootstrap.reexec_in_venv()
 import numpy as np  # noqa: E402
 
 ROOT = _bootstrap.ROOT
-READINGS = (("0.85ms", "0.85 ms"), ("5ms", "5 ms"), ("85ms", "85 ms"))
+READINGS = (("850us", "0.85 ms"), ("5ms", "5 ms"), ("85ms", "85 ms"))
 
 
 def ok_rows(path: Path) -> list[dict]:
@@ -183,8 +183,8 @@ def multipole_tables(main_rows, mp_rows, out: Path) -> list[str]:
                 continue
             lines.append(f"| {v:g} | {label} | {len(sel)} | {fmt(*mean_se(sel, 'theta_fr'))} | "
                          f"{fmt(*mean_se(sel, 'f_C_id'))} | {fmt(*mean_se(sel, 'f_C_op'))} | "
-                         f"{fmt(*mean_se(sel, 'n_agg_t0.85ms'), 1)} | {fmt(*mean_se(sel, 'n_agg_t5ms'), 1)} | "
-                         f"{fmt(*mean_se(sel, 'n_agg_t85ms'), 1)} | {vals(sel, 'wall_time_s').mean():.0f} | "
+                         f"{fmt(*mean_se(sel, 'n_agg_t850us'), 1)} | {fmt(*mean_se(sel, 'n_agg_t5000us'), 1)} | "
+                         f"{fmt(*mean_se(sel, 'n_agg_t85000us'), 1)} | {vals(sel, 'wall_time_s').mean():.0f} | "
                          f"{vals(sel, 'n_bem_updates').mean():.0f} |")
         names = {}
         for label, case, rows in models:
@@ -233,7 +233,7 @@ def rest_tables(rows, out: Path) -> list[str]:
 def adapt_tables(rows) -> list[str]:
     if not rows:
         return []
-    lines = ["## The adaptive rule against the fixed 40-step rule (κ_p = 10, 392 nodes, 5 ms)", "",
+    lines = ["## The adaptive rule against the fixed 40-step rule (κ_p = 10, 392 nodes, first 1 ms)", "",
              "| v_im | rot | Θ_fr adapt | Θ_fr fixed 40 | solves adapt | solves fixed | wall adapt [s] | wall fixed [s] |",
              "|---|---|---|---|---|---|---|---|"]
     key = {(r["vim"], r["rot"], r["case"]): r for r in rows}

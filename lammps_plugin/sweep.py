@@ -121,9 +121,9 @@ def run_one(deck: str, out: str, job: dict) -> dict:
 
 #: per-run results averaged per (v_im, case) by :func:`aggregate` (mean, std and standard error)
 AGGREGATED = ("theta_fr", "f_C_id", "f_C_op", "dU_over_U0", "df_largest", "n_agg_max",
-              "theta_fr_0.85ms", "theta_fr_5ms", "theta_fr_85ms", "t_nagg_max_s")
+              "theta_fr_850us", "theta_fr_5ms", "theta_fr_85ms", "t_nagg_max_s")
 #: Theta_fr readings with a DeltaTheta_fr (Eq. 26) each
-THETA_READINGS = ("theta_fr", "theta_fr_0.85ms", "theta_fr_5ms", "theta_fr_85ms")
+THETA_READINGS = ("theta_fr", "theta_fr_850us", "theta_fr_5ms", "theta_fr_85ms")
 
 
 def _vim(row) -> float:

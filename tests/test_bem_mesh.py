@@ -20,7 +20,7 @@ def test_default_is_392_patches_degree_13():
     assert degree_from_n_patches(1568) == 27
 
 
-@pytest.mark.parametrize("bad", [391, 390, 8, 0, -392, 392.0, "392", True])
+@pytest.mark.parametrize("bad", [391, 390, 6, 2, 0, -392, 392.0, "392", True])
 def test_bad_n_patches(bad):
     with pytest.raises(ValueError, match="n_patches"):
         degree_from_n_patches(bad)

@@ -19,8 +19,8 @@ def test_same_and_opposite_sign_contacts_and_f_C():
     s.n = 4
     s.charges = np.array([1.0, 2.0, -1.0, -3.0])
     s.steps, s.n_agg, s.n_id, s.n_op = [], [], [], []
-    s._single_frame(0, COLS, frame([(1, 2, 1), (2, 3, 1), (3, 4, 1), (1, 4, 0)]))   # id: 1-2, 3-4; op: 2-3
-    s._single_frame(1, COLS, frame([(1, 2, 0), (2, 3, 1), (3, 4, 0), (1, 4, 1)]))   # op: 2-3, 1-4
+    s.count(0, COLS, frame([(1, 2, 1), (2, 3, 1), (3, 4, 1), (1, 4, 0)]))   # id: 1-2, 3-4; op: 2-3
+    s.count(1, COLS, frame([(1, 2, 0), (2, 3, 1), (3, 4, 0), (1, 4, 1)]))   # op: 2-3, 1-4
     assert (s.n_id, s.n_op, s.n_agg) == ([2, 0], [1, 2], [1, 2])
     f_id = (s.n_id[-1] - s.n_id[0]) / s.n_id[0]
     f_op = (s.n_op[-1] - s.n_op[0]) / s.n_op[0]

@@ -7,7 +7,7 @@ the sweeps and the other analyses as ``lammps_plugin.postprocess.impact_stats``)
 
 Reads only ``summary.json``, ``log.lammps``, ``atoms.dump`` (MDAnalysis) and
 ``contacts.dump`` of each run folder, never LAMMPS.  Structure follows MDAnalysis's
-analysis classes: ``_prepare`` / ``_single_frame`` / ``_conclude``.
+analysis classes: an ``AnalysisBase`` subclass (``_prepare`` / ``_single_frame`` / ``_conclude``),
 
 Rules (stated, and tested in tests/test_impact_stats.py):
 * bonded = LAMMPS carries a JKR contact (non-zero force in the pair dump), see clusters.py;
@@ -42,14 +42,16 @@ from pathlib import Path
 
 import numpy as np
 
+from MDAnalysis.analysis.base import AnalysisBase
+
 from ..constants import EPS0
 from . import clusters
 
 DF_MIN_PARTICLES = 30   # a mass-radius fit needs a fragment of many particles ...
 DF_MIN_RANGE = 3.0      # ... and a radius range (R_g + r_pc)/r_pc of at least this factor
 #: the paper's three candidate time axes (docs/study.md): label -> time after the first frame [s]
-READ_TIMES_S = {"0.85ms": 8.5e-4, "5ms": 5e-3, "85ms": 8.5e-2}
-#: N_agg(t) is read at these times [s] into the per-run row (n_agg_t<ms>ms columns)
+READ_TIMES_S = {"850us": 8.5e-4, "5ms": 5e-3, "85ms": 8.5e-2}
+#: N_agg(t) is read at these times [s] into the per-run row (n_agg_t<microseconds>us columns)
 NAGG_TIMES_S = (1e-4, 2e-4, 5e-4, 8.5e-4, 1e-3, 2e-3, 5e-3, 1e-2, 2e-2, 5e-2, 8.5e-2)
 
 
@@ -88,40 +90,43 @@ def thermo_column(log: Path, name: str) -> np.ndarray:
     return thermo(Path(log).parent).get(name, np.zeros(0))
 
 
-class ImpactStats:
-    """Analysis of one run folder; ``run()`` fills ``results`` (a dict)."""
+class ImpactStats(AnalysisBase):
+    """Analysis of one run folder, an MDAnalysis ``AnalysisBase`` over the frames of
+    ``atoms.dump`` (``run(start, stop, step, verbose=True)`` as for any MDAnalysis analysis:
+    frame slicing and a progress bar); each frame is paired with the ``contacts.dump`` frame
+    of the same step.  ``run()`` fills ``results``."""
 
-    def __init__(self, run_dir):
+    def __init__(self, run_dir, verbose: bool = False):
+        import warnings
+
+        import MDAnalysis as mda
+
         self.run_dir = Path(run_dir)
-        self.results: dict = {}
-
-    def _prepare(self):
         s = json.loads((self.run_dir / "summary.json").read_text())
         if s.get("status") == "failed":
             raise ValueError(f"run folder {self.run_dir} holds a failed run ({s.get('error')}); not analysed")
         self.summary, v = s, s["variables"]
         self.n = s["natoms"]
-        self.rp, self.rpc = float(v["rp"]), float(v["rp"]) + float(v["dbl"])
+        self.rp = float(v["rp"])
         self.gamma = float(v["gamma"])
         self.sigma0 = float(v.get("sigma0", 5e-6))
-        self.charges = self._charges()
-        self.steps, self.n_agg, self.n_id, self.n_op = [], [], [], []
-
-    def _charges(self):
-        import warnings
-
-        import MDAnalysis as mda
-
         # the frame interval in MDAnalysis's unit (ps), so that its reader need not guess it;
-        # its LAMMPS dump parser always "guesses" masses (a dump has none): that warning is
-        # expected and the masses are never used here
-        v = self.summary["variables"]
-        dt_ps = float(v.get("dump_every", 1)) * float(self.summary.get("dt_s", 1e-12)) * 1e12
+        # its LAMMPS dump parser always "guesses" masses (a dump has none) and types (when the
+        # dump has no type column): those warnings are expected, masses and types never used
+        dt_ps = float(v.get("dump_every", 1)) * float(s.get("dt_s", 1e-12)) * 1e12
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="Guessed all Masses to 1.0", category=UserWarning)
-            warnings.filterwarnings("ignore", message="Set all atom types to 1", category=UserWarning)  # no type column
+            warnings.filterwarnings("ignore", message="Set all atom types to 1", category=UserWarning)
             u = mda.Universe(str(self.run_dir / "atoms.dump"), format="LAMMPSDUMP",
                              additional_columns=["q", "radius"], lammps_coordinate_convention="unscaled", dt=dt_ps)
+        self.universe = u
+        super().__init__(u.trajectory, verbose=verbose)
+        self.charges = self._atoms()
+
+    def _atoms(self):
+        """Charges q_i [C] and collision radii r_pc,i [m] by id from the first frame; the atom
+        count must be the summary's."""
+        u = self.universe
         ts = u.trajectory[0]
         ids = np.asarray(u.atoms.ids, dtype=np.int64)
         # the atoms are what the dumps hold; a summary that disagrees belongs to another run
@@ -133,10 +138,30 @@ class ImpactStats:
         q[ids - 1] = ts.data["q"]
         self.radii = np.zeros(self.n)        # collision radius r_pc,i of each atom [m], by id
         self.radii[ids - 1] = ts.data["radius"]
-        self.universe = u
+        self.rpc = float(self.radii.mean())  # the collision radius (the mean one of a polydisperse run)
+        self._by_id = np.argsort(ids)
         return q
 
-    def _single_frame(self, step, cols, rows):
+    def _prepare(self):
+        self.steps, self.n_agg, self.n_id, self.n_op = [], [], [], []
+        self._contacts = clusters.read_local_dump(self.run_dir / "contacts.dump")
+
+    def _single_frame(self):
+        """One frame of atoms.dump: the contacts.dump frame of its step, counted by :meth:`count`."""
+        step = int(self._ts.data["step"])
+        for cstep, cols, rows in self._contacts:
+            if cstep == step:
+                break
+            if cstep > step:
+                raise ValueError(f"run folder {self.run_dir}: contacts.dump has no frame at step {step} "
+                                 f"(atoms.dump has one)")
+        else:
+            raise ValueError(f"run folder {self.run_dir}: contacts.dump ends before step {step} of atoms.dump")
+        self.count(step, cols, rows)
+        self._x_last = self._ts.positions[self._by_id].astype(float)  # dump units (m), shifted by the box origin
+
+    def count(self, step, cols, rows):
+        """Bonds, N_agg and same-/opposite-sign contacts of one contacts.dump frame."""
         if rows.size and rows[:, :2].max() > self.n:
             raise ValueError(f"run folder {self.run_dir}: contacts.dump at step {step} names atom "
                              f"{int(rows[:, :2].max())}, but atoms.dump holds {self.n} atoms")
@@ -157,7 +182,7 @@ class ImpactStats:
         r["t_end_s"] = self.summary["physical_time_s"]
         r["n_agg"] = self.n_agg[-1]
         r["n_agg_max"] = max(self.n_agg)
-        t = self.times()
+        t = self.frame_times()
         r["t_nagg_max_s"] = float(t[int(np.argmax(self.n_agg))])
         r["theta_fr"] = clusters.fragmentation_ratio(self.n_agg[-1], self.n)
         f = lambda n, k=-1: (n[k] - n[0]) / n[0] if n[0] else float("nan")  # noqa: E731
@@ -170,18 +195,16 @@ class ImpactStats:
             r[f"f_C_op_{label}"] = f(self.n_op, k) if ok else float("nan")
         for when in NAGG_TIMES_S:
             k = self.frame_at(when)
-            r[f"n_agg_t{when * 1e3:g}ms"] = self.n_agg[k] if k is not None else float("nan")
+            r[f"n_agg_t{round(when * 1e6)}us"] = self.n_agg[k] if k is not None else float("nan")
         u = thermo_column(self.run_dir / "log.lammps", "v_uinter")
         U0 = 2 * math.pi * self.rp**3 * self.sigma0**2 / EPS0
         r["dU_over_U0"] = float((u[-1] - u[0]) / U0) if len(u) else float("nan")
         labels = clusters.n_clusters(b, self.n)[1]
         big = np.bincount(labels).argmax()
-        x = self.universe.trajectory[-1].positions.astype(float)  # raw dump units (m), shifted by the box origin
-        x = x[np.argsort(self.universe.atoms.ids)]
+        x = self._x_last
         from lammps_plugin.agglomerate import fractal_dimension, radius_of_gyration
 
         r["largest_fragment"] = int((labels == big).sum())
-        self.rpc = float(self.radii.mean())   # the collision radius (the mean one of a polydisperse run)
         r["rg_largest_over_rpc"] = radius_of_gyration(x[labels == big]) / self.rpc
         # mass-radius D_f (Sec. II E) of the largest fragment, where the fit means something
         if r["largest_fragment"] >= DF_MIN_PARTICLES and r["rg_largest_over_rpc"] + 1.0 >= DF_MIN_RANGE:
@@ -195,7 +218,7 @@ class ImpactStats:
         self.fn_over_fc = fn
         r["fn_over_fc_median"] = float(np.median(fn)) if fn.size else float("nan")
 
-    def times(self) -> np.ndarray:
+    def frame_times(self) -> np.ndarray:
         """Time of each contact-dump frame after the first one [s]."""
         steps = np.asarray(self.steps, dtype=float)
         return (steps - steps[0]) * float(self.summary["dt_s"])
@@ -204,7 +227,7 @@ class ImpactStats:
         """Index of the last frame at or before ``when`` [s after the first frame]; the last
         frame for a time after the end of a run whose tmax reached it (ended by the stop rule);
         None if the run was never meant to reach it."""
-        t = self.times()
+        t = self.frame_times()
         dt = float(self.summary["dt_s"])
         if when > t[-1] + 0.5 * dt:
             tmax = self.summary["variables"].get("tmax")
@@ -218,14 +241,8 @@ class ImpactStats:
         keep = np.ones(len(a), dtype=bool)
         keep[1:] = np.any(a[1:] != a[:-1], axis=1)
         keep[-1] = True
-        return {"t_s": self.times()[keep], "n_agg": a[keep, 0], "n_id": a[keep, 1], "n_op": a[keep, 2]}
+        return {"t_s": self.frame_times()[keep], "n_agg": a[keep, 0], "n_id": a[keep, 1], "n_op": a[keep, 2]}
 
-    def run(self):
-        self._prepare()
-        for step, cols, rows in clusters.read_local_dump(self.run_dir / "contacts.dump"):
-            self._single_frame(step, cols, rows)
-        self._conclude()
-        return self
 
 
 def main(argv=None):
