@@ -351,6 +351,8 @@ CONTACT_MODELS = ("marshall", "lammps")
 def data_file_radii(path) -> np.ndarray | None:
     """Particle radii [m] in the Atoms section of a LAMMPS data file of atom_style sphere
     (columns id type diameter density x y z ...), None if the file has another layout."""
+    if not Path(path).is_file():
+        return None
     lines = Path(path).read_text().splitlines()
     natoms = next((int(ln.split()[0]) for ln in lines[:40] if ln.strip().endswith(" atoms")), None)
     start = next((k for k, ln in enumerate(lines) if ln.split()[:1] == ["Atoms"]), None)
