@@ -175,8 +175,9 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
     """Run ``deck`` with ``variables`` (name -> value, like ``-var``) into ``out_dir``.
 
     ``setup_hook(lmp)`` is called just before the first ``run``.
-    ``checkpoint_every`` > 0: every that many chunks write ``checkpoint.restart`` (LAMMPS),
-    ``bem_state.npz`` (charges, last BEM solution) and ``checkpoint.json`` into ``out_dir``.
+    ``checkpoint_every`` > 0: every that many chunks write ``checkpoint.<step>.restart`` (LAMMPS),
+    ``bem_state.<step>.npz`` (charges, last BEM solution) and then ``checkpoint.json`` (naming
+    them) into ``out_dir``.
     ``resume``: continue the run in ``out_dir`` from its checkpoint (its deck when ``deck`` is
     None, its variables: any given one must equal the checkpoint's; the deck must accept
     ``resume``, as ``inputs/impact.lmp`` does); dumps are cut back to the checkpoint step and
@@ -204,7 +205,7 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
                 raise DeckError(f"resume: {k} = {v} differs from the checkpoint's "
                                 f"{k} = {old if old is not None else '(deck default)'}; a resumed run keeps its variables")
         variables = dict(checkpoint["overrides"])
-        variables["resume"] = str(Path(out_dir).resolve() / "checkpoint.restart")
+        variables["resume"] = str(Path(out_dir).resolve() / checkpoint.get("restart", "checkpoint.restart"))
     deck = Path(deck).resolve()
     if not deck.exists():
         raise DeckError(f"deck: file {deck} does not exist")
@@ -303,8 +304,9 @@ def _run_in(out_dir, deck, values, variables, plugin, progress, chunks, allow_la
                 from .coupling import attach  # neutral scenes never import the BEM
 
                 state["coupling"] = attach(lmp, "bem")
-                if checkpoint is not None and (out_dir / "bem_state.npz").exists():
-                    state["coupling"].load_state(out_dir / "bem_state.npz")
+                bem_file = out_dir / checkpoint.get("bem_state", "bem_state.npz") if checkpoint else None
+                if bem_file is not None and bem_file.exists():
+                    state["coupling"].load_state(bem_file)
             if first and setup_hook is not None:
                 setup_hook(lmp)
             coupling = state["coupling"]
@@ -556,16 +558,22 @@ class _Checkpointer:
         self.count += 1
         if self.count % self.every:
             return
+        # every file of a checkpoint is named by its step and written in full before
+        # checkpoint.json (replaced atomically) points to them; then the older ones go: a kill
+        # at any moment leaves one complete, consistent checkpoint
         step = int(self.lmp.get_thermo("step"))
-        tmp = self.out_dir / "checkpoint.restart.tmp"
-        self.lmp.command(f"write_restart {tmp}")
+        restart, bem_state = f"checkpoint.{step}.restart", f"bem_state.{step}.npz"
+        self.lmp.command(f"write_restart {self.out_dir / restart}")
         if self.coupling is not None:
-            self.coupling.save_state(self.out_dir / "bem_state.npz")
-        os.replace(tmp, self.out_dir / "checkpoint.restart")
+            self.coupling.save_state(self.out_dir / bem_state)
         info = {"step": step, "deck": str(self.deck), "overrides": self.overrides, "start_step": self.start_step,
-                "wall_s": time.perf_counter() - self.t_origin}
+                "wall_s": time.perf_counter() - self.t_origin, "restart": restart,
+                "bem_state": bem_state if self.coupling is not None else None}
         (self.out_dir / "checkpoint.json.tmp").write_text(json.dumps(info, indent=2))
         os.replace(self.out_dir / "checkpoint.json.tmp", self.out_dir / "checkpoint.json")
+        for old in [*self.out_dir.glob("checkpoint.*.restart"), *self.out_dir.glob("bem_state.*.npz")]:
+            if old.name not in (restart, bem_state):
+                old.unlink(missing_ok=True)
 
 
 def _truncate_dumps(out_dir: Path, step: int) -> None:

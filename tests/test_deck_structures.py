@@ -77,7 +77,8 @@ def test_a_loop_run_reaches_the_stop_rule_and_checkpoints(tmp_path):
     out = tmp_path / "ck"
     res = run_deck(deck, {"charged": 0, "tmax": 1e-5, "settle_window": 2e-6}, out, progress=False,
                    checkpoint_every=1)
-    assert (out / "checkpoint.restart").exists() and json.loads((out / "checkpoint.json").read_text())["step"] > 0
+    ck = json.loads((out / "checkpoint.json").read_text())
+    assert ck["step"] > 0 and (out / ck["restart"]).exists() and len(list(out.glob("checkpoint.*.restart"))) == 1
     assert 0 < res.summary["steps"] < 8000     # both runs stopped early by the stop rule
 
 
