@@ -126,13 +126,13 @@ def _max_overlap(run: Path) -> float:
 def _collision_dt_case(d: Path, frac: float):
     """Restitution of a 0.25 m/s pair collision with dt = frac * tau_C (the plugin, the default
     contact model), against Marshall's model integrated by the ODE."""
-    from lammps_plugin import calibration, collision
+    from lammps_plugin import calibration, collision, collision_runs
     from lammps_plugin.runner import collision_time
 
     params = dict(rp=10e-6, dbl=0.3e-6, rho=2500.0, E=1e10, nu=0.33)
     tau = collision_time(0.25, params)
     dt = frac * tau
-    e = calibration.lammps_collision(0.25, "pair", d / f"dt{frac}", dtC=dt, contact="marshall")[0]
+    e = collision_runs.lammps_collision(0.25, "pair", d / f"dt{frac}", dtC=dt, contact="marshall")[0]
     table = dict(params, e_rest=0.7, gamma=0.01)
     (pair, _), _ = calibration.pairs(table)
     e_ode = collision.restitution(0.25, pair, "marshall", calibration.marshall_alpha(table), "marshall")

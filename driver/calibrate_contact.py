@@ -74,7 +74,7 @@ def main(argv=None):
 def _lammps_e(v, target, contact):
     import tempfile
 
-    from lammps_plugin.calibration import lammps_collision
+    from lammps_plugin.collision_runs import lammps_collision
 
     extra = {"dtC": 1e-9} if v > 1.0 else {}
     with tempfile.TemporaryDirectory() as d:

@@ -87,8 +87,6 @@ def _collide(v_in, R, M, E_star, F_C, a0, d_C, law, coeff, rel_dhat, n_per_tau):
     v = v_in  # d delta / dt, > 0 on approach
     rel = rel_dhat * d_C
     nmax = int(200 * n_per_tau)
-    acc = 0.0
-    first = True
     for it in range(nmax):
         if hertz:
             d = max(delta, 0.0)

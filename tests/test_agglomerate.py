@@ -15,7 +15,6 @@ def test_five_seeds_shipped():
 
 
 def test_fractal_dimension_limits():
-    r = np.full(1, 1.0)
     # a straight chain of touching spheres: D_f -> 1
     chain = np.array([[2.0 * k, 0, 0] for k in range(-40, 41)])
     df, _ = A.fractal_dimension(chain, np.full(len(chain), 1.0))

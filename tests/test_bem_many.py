@@ -1,5 +1,4 @@
 """Many-sphere checks: Newton's third law, angular momentum, far-field paths, warm start, GMRES failure."""
-import warnings
 
 import numpy as np
 import pytest

@@ -12,12 +12,12 @@ import math
 
 import pytest
 
-from lammps_plugin import calibration, collision, jkr
+from lammps_plugin import calibration, collision, collision_runs, jkr
 
 
 def lammps_collision(tmp_path, v, target="pair", **extra):
-    """Run one collision; return (e, separated) (see calibration.lammps_collision)."""
-    return calibration.lammps_collision(v, target, tmp_path / f"{target}-{v:.6g}-{len(extra)}",
+    """Run one collision; return (e, separated) (see collision_runs.lammps_collision)."""
+    return collision_runs.lammps_collision(v, target, tmp_path / f"{target}-{v:.6g}-{len(extra)}",
                                         **{"contact": "lammps", **extra})
 
 

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from lammps_plugin import calibration, collision, jkr
+from lammps_plugin import calibration, collision, collision_runs, jkr
 from lammps_plugin.runner import INPUTS_DIR
 
 DT = 2.5e-9
@@ -28,7 +28,7 @@ def alpha(table1):
 
 
 def collide(tmp_path, v, target, **extra):
-    return calibration.lammps_collision(v, target, tmp_path / f"{target}-{v:.6g}-{sorted(extra.items())}",
+    return collision_runs.lammps_collision(v, target, tmp_path / f"{target}-{v:.6g}-{sorted(extra.items())}",
                                         contact="marshall", **extra)
 
 

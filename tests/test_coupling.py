@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from lammps_plugin import coupling
+
 from lammps_plugin.coupling import EPS0, PatchIntersectionError
 from lammps_plugin.runner import INPUTS_DIR, run_deck
 
@@ -12,12 +12,13 @@ RP = 10e-6
 
 
 def thermo_rows(log):
-    rows = []
-    for line in log.read_text().splitlines():
-        parts = line.split()
-        if len(parts) == 7 and parts[0].isdigit():
-            rows.append([float(p) for p in parts])
-    return np.array(rows)  # step time ke dist vrel ncontacts f_bem
+    """The run's thermo table (lammps.formats.LogFile through impact_stats.thermo), columns in the
+    deck's order: step time ke dist vrel ncontacts f_bem."""
+    from lammps_plugin.postprocess.impact_stats import thermo
+
+    cols = thermo(log.parent)
+    assert len(cols) == 7, list(cols)
+    return np.column_stack(list(cols.values()))
 
 
 def test_opposite_charges_attract_touch_and_stick(tmp_path):
@@ -36,7 +37,7 @@ def test_opposite_charges_attract_touch_and_stick(tmp_path):
 def test_like_charges_repel_with_coulomb_energy_balance(tmp_path):
     """Released at rest, like charges fly apart; 1/2 mu v^2 = q^2/(4 pi eps0) (1/d0 - 1/d)."""
     d0 = 21e-6
-    res = run_deck(INPUTS_DIR / "two_spheres.lmp", {"kappa_p": 1.0, "sigma1": 5e-5, "sigma2": 5e-5,
+    run_deck(INPUTS_DIR / "two_spheres.lmp", {"kappa_p": 1.0, "sigma1": 5e-5, "sigma2": 5e-5,
                                                     "d0": d0, "tmax": 4e-5, "bem_every": 1}, tmp_path,
                    progress=False)
     rows = thermo_rows(tmp_path / "log.lammps")
@@ -144,7 +145,7 @@ def test_charged_impact_injects_the_bem_forces(tmp_path):
 
     res = run_deck(INPUTS_DIR / "impact.lmp", {"charged": 1, "kappa_p": 10, "tmax": 5e-6, "gap0": 1e-6,
                                                "dump_every": 1000}, tmp_path, progress=False, keep_open=True)
-    L, c = res.lmp, res.coupling
+    L = res.lmp
     try:
         s = res.summary
         assert s["bem_mode"] == "bem" and s["n_bem_updates"] == 2000 // 40 + 1

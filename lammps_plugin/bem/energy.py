@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .operator import EPS0, InteractionField
+from ..constants import EPS0
+from .operator import InteractionField
 
 
 def electrostatic_energy(centers, radii, charges, kappa_0, grid, C):

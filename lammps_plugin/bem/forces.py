@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .operator import EPS0
+from ..constants import EPS0
 
 
 def forces_and_torques(qw, e, unodes, radii, kappa_0):

@@ -59,7 +59,6 @@ import numpy as np
 from . import kernels
 from .mesh import SphereGrid, sphere_grid
 
-from ..constants import EPS0  # noqa: E402,F401  vacuum permittivity [F/m] (re-exported to forces, energy, solver)
 
 
 def rnear_factor(L: int, tol: float) -> float:

@@ -13,7 +13,8 @@ import numpy as np
 from . import spheretree, translate
 from .gmres import gmres
 from .mesh import degree_from_n_patches, sphere_grid
-from .operator import EPS0, InteractionField, rnear_factor
+from ..constants import EPS0
+from .operator import InteractionField, rnear_factor
 
 __all__ = ["solve", "Solver", "BEMResult", "BEMConvergenceWarning", "EPS0"]
 
@@ -254,8 +255,8 @@ class Solver:
         group = np.repeat(np.arange(self.N), g.n)
         tree = None
         if self.far_field == "tree":
-            from .treecode import SphereTree
-            tree = SphereTree(centers, self.radii, g.nodes)
+            from .treecode import NodeTree
+            tree = NodeTree(centers, self.radii, g.nodes)
         method = "multipole" if self.far_field == "sampled" else self.far_field
         return X, InteractionField(g, centers, self.radii, X, group, self.rnear,
                                    method=method, tree=tree)

@@ -44,7 +44,7 @@ from numba import njit, prange
 
 from .kernels import INV_FOUR_PI, direct_field_kernel
 
-__all__ = ["treecode_field", "direct_field", "tol_to_params", "SphereTree"]
+__all__ = ["treecode_field", "direct_field", "tol_to_params", "NodeTree"]
 
 
 def tol_to_params(tol):
@@ -401,7 +401,7 @@ class _Tree:
         return out
 
 
-class SphereTree:
+class NodeTree:
     """Treecode over all sphere nodes for the BEM far field (with per-target exclusions)."""
 
     def __init__(self, centers, radii, unodes, leaf_size=48):
