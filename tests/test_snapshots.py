@@ -46,3 +46,31 @@ def test_a_neutral_run_has_zero_charges(tmp_path):
     run_deck(INPUTS / "impact.lmp", {"charged": 0, "tmax": 2e-6, "dump_every": 400}, tmp_path / "n", progress=False)
     s = snapshots.Snapshots(tmp_path / "n")
     assert np.all(s.colours(*s.frames[0], "charge")[0] == 0.0)   # q column present, all zero
+
+
+def test_total_density_is_the_bem_solution_of_the_frame(tmp_path):
+    """--color total re-solves the BEM at the frame's positions: each particle's total density
+    integrates to its free charge / kappa_0 (Eq. 12), and polarization (kappa_p = 10) makes it
+    non-uniform over a particle; rendered as the paper's Fig. 5."""
+    from lammps_plugin.runner import run_deck
+
+    run_deck(INPUTS / "impact.lmp", {"charged": 1, "kappa_p": 10, "npatch": 72, "tmax": 1e-7, "dump_every": 40},
+             tmp_path / "k10", progress=False)
+    s = snapshots.Snapshots(tmp_path / "k10")
+    step, cols, rows = s.frames[0]
+    nodes, sigma = s.total_density(cols, rows)
+    a = rows[:, cols.index("radius")] - 0.3e-6
+    assert nodes.shape == (50, 72, 3)
+    assert np.allclose(np.linalg.norm(nodes - rows[:, None, 2:5], axis=2), a[:, None], rtol=1e-12)
+    sigma_f = rows[:, cols.index("q")] / (4 * math.pi * a**2 * 5e-6)
+    np.testing.assert_allclose(_area_mean(sigma, 72), sigma_f, rtol=1e-9, atol=1e-12)   # Eq. 12, kappa_0 = 1
+    assert np.all(sigma.max(axis=1) - sigma.min(axis=1) > 0.01)            # polarized: not uniform
+    png = snapshots.render(tmp_path / "k10", [0.0], "total", tmp_path / "t.png")
+    assert png.stat().st_size > 5000
+
+
+def _area_mean(sigma, npatch):
+    from lammps_plugin.bem.mesh import degree_from_n_patches, sphere_grid
+
+    w = sphere_grid(degree_from_n_patches(npatch)).weights
+    return sigma @ w / w.sum()

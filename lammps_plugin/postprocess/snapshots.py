@@ -1,14 +1,17 @@
 """Snapshots of an impact run (the paper's Fig. 5): the particles at chosen times, with the wall.
 
-    python analysis/snapshots.py RUN_FOLDER [--times 0 1e-4 5e-3] [--color charge|fragment]
+    python analysis/snapshots.py RUN_FOLDER [--times 0 1e-4 5e-3] [--color charge|total|fragment]
                                  [--out snapshots.png] [--gif run.gif]
 
 Reads ``atoms.dump`` (positions, radii, charges) and ``contacts.dump`` (the contact list, for
 fragments) of one run folder; for each requested time [s] the nearest dumped frame is drawn
 in 3D, spheres at their collision radius r_pc, the wall z = 0 as a grey plane.  Colour:
 ``charge`` = the free surface charge density of each particle, sigma_f/sigma0 = q/(4 pi r_p^2
-sigma0) (Eq. 23's variable; the paper colours the total, free + bound, density of the BEM
-solution), or ``fragment`` = one colour per fragment (LAMMPS's contact list, as clusters.py).
+sigma0) (Eq. 23's variable); ``total`` = the paper's Fig. 5 colouring: the total (free + bound)
+surface charge density sigma/sigma0 of the BEM solution, re-solved at that frame's positions
+with the run's kappa_p, kappa_0, npatch and gmres_tol (~0.1-0.3 s a frame), drawn at every
+surface node of every particle; ``fragment`` = one colour per fragment (LAMMPS's contact list,
+as clusters.py).
 ``--gif`` writes every dumped frame as an animated GIF (matplotlib + Pillow).
 """
 from __future__ import annotations
@@ -41,8 +44,9 @@ class Snapshots:
         if s.get("status") == "failed":
             raise ValueError(f"run folder {self.run} holds a failed run ({s.get('error')})")
         v = s["variables"]
+        self.variables = v
         self.dt = float(s["dt_s"])
-        self.rp, self.sigma0 = float(v["rp"]), float(v.get("sigma0", 5e-6))
+        self.dbl, self.sigma0 = float(v.get("dbl", 0.3e-6)), float(v.get("sigma0", 5e-6))
         self.frames = list(atom_frames(self.run / "atoms.dump"))
         if not self.frames:
             raise ValueError(f"{self.run / 'atoms.dump'} holds no frame")
@@ -56,7 +60,8 @@ class Snapshots:
         if mode == "charge":
             if "q" not in cols:
                 raise ValueError("--color charge needs a q column in atoms.dump (charged runs)")
-            sigma = rows[:, cols.index("q")] / (4 * math.pi * self.rp**2 * self.sigma0)
+            a = rows[:, cols.index("radius")] - self.dbl          # each particle's own surface r_p,i
+            sigma = rows[:, cols.index("q")] / (4 * math.pi * a**2 * self.sigma0)
             return sigma, "coolwarm", r"$\sigma_f/\sigma_0$"
         from . import clusters
 
@@ -66,15 +71,41 @@ class Snapshots:
         _, labels = clusters.n_clusters(clusters.bonds(c, r), len(rows))
         return labels.astype(float), "tab20", "fragment"
 
+    def total_density(self, cols, rows):
+        """Surface nodes (N, n, 3) [m] and sigma/sigma0 (N, n) of the total (free + bound) charge
+        density of the BEM solution at this frame's positions (the run's own settings)."""
+        from .. import bem
+
+        v = self.variables
+        if str(v.get("charged", "0")) in ("0", "0.0") or "q" not in cols:
+            raise ValueError("--color total needs a charged run (a q column in atoms.dump)")
+        x = rows[:, [cols.index(k) for k in ("x", "y", "z")]]
+        a = rows[:, cols.index("radius")] - self.dbl
+        res = bem.solve(x, a, rows[:, cols.index("q")], float(v.get("kappa_p", 10.0)), float(v.get("kappa_0", 1.0)),
+                        n_patches=int(float(v.get("npatch", 392))), tol=float(v.get("gmres_tol", 1e-4)))
+        return res.patch_centers, res.sigma / self.sigma0
+
     def draw(self, ax, frame, mode, lim):
         step, cols, rows = frame
         x, y, z = (rows[:, cols.index(k)] for k in ("x", "y", "z"))
         r = rows[:, cols.index("radius")]
-        values, cmap, label = self.colours(step, cols, rows, mode)
-        kw = dict(vmin=-3, vmax=3) if mode == "charge" else dict(vmin=0, vmax=19)
-        size = (r / lim) ** 2 * 2.5e4        # marker area ~ projected sphere at this zoom
-        sc = ax.scatter(x * 1e6, y * 1e6, z * 1e6, c=values, cmap=cmap, s=size, depthshade=True,
-                        edgecolors="k", linewidths=0.2, **kw)
+        if mode == "total":
+            import warnings
+
+            with warnings.catch_warnings():   # the resolution warning concerns forces, not this picture
+                warnings.simplefilter("ignore")
+                nodes, sigma = self.total_density(cols, rows)
+            p = nodes.reshape(-1, 3) * 1e6
+            sc = ax.scatter(p[:, 0], p[:, 1], p[:, 2], c=sigma.ravel(), cmap="coolwarm", vmin=-3, vmax=3,
+                            s=max(0.5, 3e3 * (r.mean() / lim) ** 2 / np.sqrt(nodes.shape[1])), depthshade=True,
+                            linewidths=0)
+            label = r"$\sigma/\sigma_0$ (free + bound)"
+        else:
+            values, cmap, label = self.colours(step, cols, rows, mode)
+            kw = dict(vmin=-3, vmax=3) if mode == "charge" else dict(vmin=0, vmax=19)
+            size = (r / lim) ** 2 * 2.5e4        # marker area ~ projected sphere at this zoom
+            sc = ax.scatter(x * 1e6, y * 1e6, z * 1e6, c=values, cmap=cmap, s=size, depthshade=True,
+                            edgecolors="k", linewidths=0.2, **kw)
         g = np.linspace(-lim, lim, 2) * 1e6
         gx, gy = np.meshgrid(g, g)
         ax.plot_surface(gx, gy, np.zeros_like(gx), color="0.7", alpha=0.4)
@@ -143,7 +174,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run")
     p.add_argument("--times", type=float, nargs="+", default=[0.0, 1e-4, 1e-3])
-    p.add_argument("--color", choices=("charge", "fragment"), default="charge")
+    p.add_argument("--color", choices=("charge", "total", "fragment"), default="charge")
     p.add_argument("--out", default=None, help="PNG (default: RUN/snapshots.png)")
     p.add_argument("--gif", default=None, help="also write every frame as an animated GIF")
     a = p.parse_args(argv)
