@@ -206,24 +206,40 @@ def rest_tables(rows, out: Path) -> list[str]:
 
     labels = {"point": "point charges (κp = κ0 = 1)", "L1": "κp = 10, L = 1", "L2": "κp = 10, L = 2",
               "L5": "κp = 10, L = 5", "L13": "κp = 10, L = 13 (full)", "kp4": "κp = 4, L = 13"}
-    pooled, nruns, cost = {}, {}, {}
+    pooled, cost, per_run = {}, {}, {}
     for r in rows:
         f = out / "fn" / f"{r['name']}.csv"
         if f.exists():
-            pooled.setdefault(labels.get(r["case"], r["case"]), []).append(np.loadtxt(f, skiprows=1, ndmin=1))
-            nruns[labels.get(r["case"], r["case"])] = nruns.get(labels.get(r["case"], r["case"]), 0) + 1
-            cost.setdefault(labels.get(r["case"], r["case"]), []).append(float(r["wall_time_s"]))
+            k = labels.get(r["case"], r["case"])
+            fn = np.loadtxt(f, skiprows=1, ndmin=1)
+            pooled.setdefault(k, []).append(fn)
+            cost.setdefault(k, []).append(float(r["wall_time_s"]))
+            per_run.setdefault(k, {})[r["charge_seed"]] = (fn.mean(), (fn > 0).mean())
     if not pooled:
         return []
     pooled = {k: np.concatenate(v) for k, v in pooled.items()}
+    full = labels["L13"]
     lines = ["## Fig. 9 per model: contact forces of the agglomerate at rest (0.3 ms)", "",
-             "| model | runs | contacts | mean F_n/F_C | std | compressive | 95th pct of \\|F_n\\|/F_C | wall time [s] |",
-             "|---|---|---|---|---|---|---|---|"]
+             "Pooled over the charge realizations; ± standard error over the realizations; Δ = paired "
+             "difference to the full model (same realization), ± its standard error.", "",
+             "| model | runs | contacts | mean F_n/F_C | Δ mean vs full | std | compressive | Δ compressive | "
+             "95th pct of \\|F_n\\|/F_C | wall time [s] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     order = list(labels.values())
+
+    def paired(k, idx):
+        seeds = sorted(set(per_run[k]) & set(per_run.get(full, {})))
+        d = np.array([per_run[k][s_][idx] - per_run[full][s_][idx] for s_ in seeds])
+        return (float(d.mean()), float(d.std(ddof=1) / np.sqrt(d.size))) if d.size > 1 else (np.nan, np.nan)
+
     for k in sorted(pooled, key=lambda k: order.index(k) if k in order else 99):
         fn = pooled[k]
-        lines.append(f"| {k} | {nruns[k]} | {fn.size} | {fn.mean():.2e} | {fn.std():.2e} | {(fn > 0).mean():.2f} | "
-                     f"{np.percentile(np.abs(fn), 95):.2e} | {np.mean(cost[k]):.0f} |")
+        m = np.array([v[0] for v in per_run[k].values()])
+        c = np.array([v[1] for v in per_run[k].values()])
+        dm, dc = paired(k, 0), paired(k, 1)
+        lines.append(f"| {k} | {len(m)} | {fn.size} | {m.mean():.2e} ± {m.std(ddof=1) / np.sqrt(m.size):.1e} | "
+                     f"{dm[0]:+.1e} ± {dm[1]:.1e} | {fn.std():.2e} | {c.mean():.2f} ± {c.std(ddof=1) / np.sqrt(c.size):.2f} | "
+                     f"{dc[0]:+.2f} ± {dc[1]:.2f} | {np.percentile(np.abs(fn), 95):.2e} | {np.mean(cost[k]):.0f} |")
     contact_force_pdf.plot(pooled, out / "fig9_contact_force_pdf_models.png")
     lines += ["", "Figure: `fig9_contact_force_pdf_models.png`", ""]
     return lines

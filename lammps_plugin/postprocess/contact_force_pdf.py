@@ -27,7 +27,10 @@ def case_label(summary: dict) -> str:
 
 def _order(item):
     case = item[0]
-    return (case != "neutral", float(case.split("=")[1]) if "=" in case else 0.0)
+    try:    # 'kappa_p = 4' by kappa_p; other labels after them, in the order given (stable sort)
+        return (case != "neutral", float(case.split("=")[1]) if "=" in case else 0.0)
+    except ValueError:
+        return (True, float("inf"))
 
 
 def collect(runs) -> dict[str, np.ndarray]:
