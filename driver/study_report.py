@@ -168,7 +168,9 @@ def nagg_figure(out: Path, names: dict[str, str], title: str, path: Path) -> Pat
 def multipole_tables(main_rows, mp_rows, out: Path) -> list[str]:
     """κ_p = 10 with the polarization truncated at L = 1, 2, 5 against the full L = 13 (the study's
     kp10 runs) and the point-charge model (the study's kp1 runs: κ_p = κ_0, same charges)."""
-    models = [("point charges (κp = κ0)", "kp1", main_rows), ("L = 1 (dipoles)", "L1", mp_rows),
+    point = [r for r in mp_rows if r["case"] == "point"]      # kappa_p = kappa_0 = 1, the same charges
+    models = [("point charges (κp = κ0)", "point" if point else "kp1", mp_rows if point else main_rows),
+              ("L = 1 (dipoles)", "L1", mp_rows),
               ("L = 2", "L2", mp_rows), ("L = 5", "L5", mp_rows), ("L = 13 (full)", "kp10", main_rows)]
     vims = sorted({float(r["vim"]) for r in mp_rows})
     lines = ["## Truncated multipoles: κ_p = 10, charge realization 1, impact points 0–2", "",
