@@ -303,6 +303,37 @@ def fmt_table(rows, cols):
     return head + body
 
 
+#: measured once, before the comparison paths were removed (they cannot be rerun)
+RETIRED_PATHS = """Until this revision the solver kept three other ways to evaluate the field of the other spheres,
+for comparison only: `sampled` (the previous default: the exterior multipole series sampled on a
+product grid on each target sphere and projected, a "discrete M2L", with a nodal force field),
+`direct` (the field at every surface node by a direct sum over the other spheres' nodes, exact
+multipole series for near spheres) and `tree` (the same with a Barnes–Hut treecode: the
+FMM-accelerated Eq. 21 of the paper). They were removed with ~1,000 lines of `bem/` (the
+`InteractionField` operator, the nodal energy, the discrete-M2L kernels, the node treecode).
+Their last measurement (`python benchmarks/bem_benchmark.py --sizes 2,50 --methods
+multipole,sampled,direct,tree --reps 3 --steps 3` at the revision before the removal, one numba
+thread, both cores busy with the study — times are for ratios only; κ_p = 10, 392 nodes,
+tol 1e-4):
+
+| workload | path | max force error | cold solve [s] | warm update [s] |
+|---|---|---|---|---|
+| 2 spheres, worst of the 24-case table (gaps 0.06–2 r_p, κ_p 4/10, charges (1,−1), (1,3), (1,10) σ0) vs exact | **rotation M2L (kept)** | 2.0e-03 (gap 0.06, κ_p 10, (1,10)) | 0.010 | 0.002 |
+| same | sampled M2L | 5.0e-03 | 0.011 | 0.008 |
+| same | nodal, direct sum | 7.6e-03 | 0.025 | 0.014 |
+| same | nodal, treecode | 7.6e-03 | 0.457 | 0.386 |
+| 50-sphere agglomerate vs 800 nodes, tol 1e-9 | **rotation M2L (kept)** | 1.06e-03 | 0.213 | 0.086 |
+| same | sampled M2L | 8.8e-04 | 0.950 | 0.705 |
+
+The kept path is the most accurate on the two-sphere table and 8× faster per warm update than
+the sampled one (the nodal paths were slower still; their 50-sphere solves were not completed in
+this last run — the earlier report measured the treecode at 2.69 s for a warm 50-sphere update
+against 0.66 s for fmm3dpy). The independent checks that used them now use direct sums over
+the surface nodes (tests/test_bem_translate.py: the M2L's normal-field projection and local
+potential equal direct node sums to 1e-9) and the exact reference solution. `bem.treecode_field`
+and `bem.direct_field` (point-charge field sums for users and verification) are kept."""
+
+
 def build(out: Path, quick: bool) -> str:
     import extreme_cases
 
@@ -354,6 +385,7 @@ def build(out: Path, quick: bool) -> str:
           fmt_table(meth_rows, [("workload", "workload"), ("method", "value"), ("max force error", "force_err"),
                                 ("RMS force error", "force_rms"), ("U_inter error", "u_err"), ("time [s]", "time_s")]),
           "![method: error vs time](pareto_method.png)", "",
+          "## Retired far-field paths (recorded before removal)", "", RETIRED_PATHS, "",
           "## Treecode knobs (verification path)", "",
           "Field of unit-weight random charges on the 50-particle node set; the tolerance sets the opening angle θ "
           "and the expansion order p (lammps_plugin.bem.treecode.tol_to_params). Error: max |ΔE| / max |E| "

@@ -12,11 +12,10 @@ contacts, exponential charges, 392 patches, tol 1e-4):
           from its solution (median over reps x steps updates);
 and the force error max_i |F_i - F_ref| / max_i |F_ref| (reference: exact
 multipole solution (reference.py) for N = 2; the default path at n_patches = 800
-(degree 19), tol 1e-9 for 2 < N <= 200; N = 1000 has no reference).  Paths:
-  multipole -- default: rotation-based exact M2L (translate.py), coefficient-space
-               forces, inexact-Krylov GMRES (new)
-  sampled   -- previous default: discrete M2L by sampling + projection, nodal force
-               field (old), measured side by side; ratio = new / old time.
+(degree 19), tol 1e-9 for 2 < N <= 200; N = 1000 has no reference).  Method: the solver
+(rotation-based exact M2L, coefficient-space forces, inexact-Krylov GMRES); the earlier
+paths it was compared with (sampled M2L, nodal direct and treecode far sums) are retired,
+their last measurement is in docs/accuracy_report.md ("Retired far-field paths").
 
 Table 2 (--treecode): treecode_field vs direct_field on the 50-sphere node set.
 """
@@ -86,7 +85,7 @@ def time_solves(c, q, method, reps, steps):
     r = None
     for k in range(reps):
         rng = np.random.default_rng(7 + k)
-        S = Solver([RP] * len(q), q, 10.0, far_field=method)
+        S = Solver([RP] * len(q), q, 10.0)
         t = time.perf_counter()
         r = S.solve(c)
         cold.append(time.perf_counter() - t)
@@ -113,7 +112,7 @@ def two_sphere_table(methods):
                 Fc = q[0] * q[1] / (4 * np.pi * EPS0 * ((2 + gap) * RP) ** 2)
                 scale = max(np.linalg.norm(ex.forces[0]), abs(Fc))
                 for m in methods:
-                    r = solve(c, [RP, RP], q, kp, far_field=m)
+                    r = solve(c, [RP, RP], q, kp)
                     e = np.linalg.norm(r.forces - ex.forces, axis=1).max() / scale
                     if e > worst[m][0]:
                         worst[m] = (e, (gap, kp, ch))
@@ -129,7 +128,7 @@ def main():
     ap.add_argument("--sizes", default="2,50,200,1000", help="comma-separated N")
     ap.add_argument("--reps", type=int, default=5, help="cold solves per N (N <= 50)")
     ap.add_argument("--steps", type=int, default=4, help="warm updates after each cold solve")
-    ap.add_argument("--methods", default="multipole,sampled")
+    ap.add_argument("--methods", default="multipole", choices=["multipole"], help="(one method left)")
     ap.add_argument("--old-max-n", type=int, default=200, help="largest N for the old path")
     ap.add_argument("--treecode", action="store_true", help="also print Table 2")
     args = ap.parse_args()
@@ -139,7 +138,7 @@ def main():
     # warm up the numba caches
     c, q = system(2)
     for m in methods:
-        solve(c, [RP, RP], q, 10.0, far_field=m)
+        solve(c, [RP, RP], q, 10.0)
 
     two_sphere_table(methods)
 

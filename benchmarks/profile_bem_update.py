@@ -5,10 +5,10 @@
 
 The DEM-like workload of benchmarks/bem_benchmark.py: the 50-sphere agglomerate of seed 1
 (kappa_p = 10, exponential charges), each update moves every sphere by ~0.35 % r_p and
-warm-starts from the previous one.  Profiles the previous path (far_field = 'sampled':
-discrete M2L by sampling + projection, nodal force field) and the default (rotation-based
-exact M2L, coefficient-space forces), and prints, for each, the share of the total time
-spent in the top functions (own time, numba kernels appear as one call each).
+warm-starts from the previous one.  Profiles the solver (rotation-based exact M2L,
+coefficient-space forces) and prints the share of the total time spent in the top
+functions (own time, numba kernels appear as one call each).  (The earlier sampled-M2L
+path it was compared with is retired: docs/accuracy_report.md.)
 """
 from __future__ import annotations
 
@@ -35,12 +35,12 @@ def workload():
     return x, q
 
 
-def profile(far_field, n_patches, updates, top):
+def profile(n_patches, updates, top):
     from lammps_plugin.bem import Solver
 
     x, q = workload()
     rng = np.random.default_rng(0)
-    s = Solver(np.full(len(x), 10e-6), q, 10.0, n_patches=n_patches, far_field=far_field)
+    s = Solver(np.full(len(x), 10e-6), q, 10.0, n_patches=n_patches)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         for _ in range(3):                       # compile + first warm start, not profiled
@@ -64,13 +64,11 @@ def main(argv=None):
     p.add_argument("--n-patches", type=int, default=392)
     p.add_argument("--top", type=int, default=8)
     a = p.parse_args(argv)
-    for label, ff in (("before (far_field='sampled')", "sampled"), ("after (default, far_field='multipole')",
-                                                                    "multipole")):
-        wall, rows = profile(ff, a.n_patches, a.updates, a.top)
-        print(f"\n{label}: {wall:.4f} s per warm update (mean of {a.updates}), 50 spheres, {a.n_patches} nodes")
-        print(f"{'function (own time)':>48} {'s/update':>9} {'share':>6}")
-        for name, t, share in rows:
-            print(f"{name:>48} {t:9.4f} {100 * share:5.1f}%")
+    wall, rows = profile(a.n_patches, a.updates, a.top)
+    print(f"{wall:.4f} s per warm update (mean of {a.updates}), 50 spheres, {a.n_patches} nodes")
+    print(f"{'function (own time)':>48} {'s/update':>9} {'share':>6}")
+    for name, t, share in rows:
+        print(f"{name:>48} {t:9.4f} {100 * share:5.1f}%")
     return 0
 
 

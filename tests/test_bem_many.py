@@ -45,25 +45,17 @@ def test_warm_start_reduces_iterations(agglomerate50):
 def five_spheres():
     c = random_agglomerate(5, RP, 0.06, seed=3)
     q = np.array([1, -2, 3, 0.5, -1.0]) * Q0
-    return c, q, {m: solve(c, [RP] * 5, q, 10.0, far_field=m)
-                  for m in ("multipole", "direct", "tree")}
+    return c, q, solve(c, [RP] * 5, q, 10.0), solve(c, [RP] * 5, q, 10.0, n_patches=1568, tol=1e-9)
 
 
-def test_tree_matches_direct(five_spheres):
-    """Same discretisation (nodal far field), far sum by treecode vs direct sum."""
-    c, q, r = five_spheres
-    Fm = np.linalg.norm(r["direct"].forces, axis=1).max()
-    assert np.abs(r["tree"].forces - r["direct"].forces).max() <= 1e-4 * Fm
-    assert abs(r["tree"].energy - r["direct"].energy) <= 1e-6 * abs(r["direct"].energy)
-
-
-def test_multipole_matches_direct(five_spheres):
-    """The two projections of E.n differ only by aliasing at degree L (gap 0.06:
-    measured 6e-4 of max|F| for 50 spheres; both converge to the same limit)."""
-    c, q, r = five_spheres
-    Fm = np.linalg.norm(r["direct"].forces, axis=1).max()
-    assert np.abs(r["multipole"].forces - r["direct"].forces).max() <= 2e-3 * Fm
-    assert abs(r["multipole"].energy - r["direct"].energy) <= 1e-4 * abs(r["direct"].energy)
+def test_default_resolution_is_within_its_error_budget(five_spheres):
+    """Five touching spheres (gap 0.06 r_p): 392 nodes, tol 1e-4 against the converged
+    solution (1568 nodes, tol 1e-9; the exact reference gives 1.04e-3 / 2.9e-5 here, measured
+    once: 155 s, too slow for the suite): forces within 2e-3 of max|F|, U_inter within 1e-4."""
+    c, q, r, fine = five_spheres
+    Fm = np.linalg.norm(fine.forces, axis=1).max()
+    assert np.abs(r.forces - fine.forces).max() <= 2e-3 * Fm
+    assert abs(r.interaction_energy - fine.interaction_energy) <= 1e-4 * abs(fine.interaction_energy)
 
 
 def test_gmres_failure_is_loud():

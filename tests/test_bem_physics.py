@@ -9,8 +9,6 @@ import numpy as np
 import pytest
 
 from lammps_plugin.bem import EPS0, solve
-from lammps_plugin.bem import kernels
-from lammps_plugin.bem.mesh import sphere_grid
 
 RP = 10e-6
 S0 = 5e-6
@@ -79,56 +77,3 @@ def test_isolated_sphere_energy():
     r = solve(np.zeros((1, 3)), [RP], [Q0], 10.0)
     assert abs(r.energy - Q0 ** 2 / (8 * np.pi * EPS0 * RP)) / r.energy < 1e-13
     assert r.interaction_energy == 0.0
-
-
-def test_multipole_kernel_matches_legendre_kernel():
-    """The two independent exact exterior-field formulas agree (round-off)."""
-    L = 13
-    g = sphere_grid(L)
-    rng = np.random.default_rng(1)
-    C = rng.standard_normal((1, g.ncoef))
-    a = np.array([2.0])
-    cen = np.array([[0.1, -0.2, 0.3]])
-    W = kernels.multipole_weights(C, a, L)
-    qw = (C @ g.Y.T) * a[:, None] ** 2 * g.weights
-    u = rng.standard_normal((50, 3))
-    u /= np.linalg.norm(u, axis=1)[:, None]
-    tg = cen + u * a[0] * (1.0 + rng.uniform(1e-3, 3.0, (50, 1)))
-    E = np.zeros((50, 3))
-    P = np.zeros(50)
-    kernels.multipole_field(tg, np.full(50, -1), cen, a, W, L, np.log(1e-300), True, E, P)
-    for t in range(50):
-        e0, e1, e2, p = kernels._sphere_exact_at(*tg[t], *cen[0], a[0], g.nodes, qw[0], L, True)
-        assert np.abs(np.array([e0, e1, e2]) - E[t]).max() < 1e-11 * np.abs(E[t]).max()
-        assert abs(p - P[t]) < 1e-11 * abs(p)
-
-
-def test_vectorised_kernels_match_scalar_kernels():
-    """M2L projection (v2 vs scalar) and node field (node_field vs multipole_field)."""
-    from lammps_plugin.bem.operator import _packed_grids
-    from lammps_plugin.bem.testing import random_agglomerate
-    L = 9
-    g = sphere_grid(L)
-    c = random_agglomerate(6, RP, 0.06, seed=2)
-    r = RP * np.array([1.0, 0.9, 1.1, 1.0, 0.8, 1.2])
-    c = c * 1.2
-    rng = np.random.default_rng(0)
-    C = rng.standard_normal((6, g.ncoef)) / (1 + np.arange(g.ncoef))
-    W = kernels.multipole_weights(C, r, L)
-    pk = _packed_grids(L)
-    o1 = np.empty((6, g.ncoef))
-    o2 = np.empty((6, g.ncoef))
-    kernels.local_normal_field_coeffs(c, r, W, L, np.log(1e-6), *pk, o1)
-    kernels.local_normal_field_coeffs_v2(c, r, np.ascontiguousarray(W.real),
-                                         np.ascontiguousarray(W.imag), L, np.log(1e-6), *pk, o2)
-    assert np.abs(o1 - o2).max() <= 1e-12 * np.abs(o1).max()
-    G = kernels.gradient_weights(W, L)
-    E2 = np.empty((6, g.n, 3))
-    kernels.node_field(c, r, np.ascontiguousarray(G.real), np.ascontiguousarray(G.imag), L,
-                       np.log(1e-300), g.nodes, E2)
-    X = (c[:, None, :] + r[:, None, None] * g.nodes[None]).reshape(-1, 3)
-    E1 = np.zeros((X.shape[0], 3))
-    P = np.zeros(X.shape[0])
-    kernels.multipole_field(X, np.repeat(np.arange(6), g.n), c, r, W, L, np.log(1e-300), True,
-                            E1, P)
-    assert np.abs(E1 - E2.reshape(-1, 3)).max() <= 1e-11 * np.abs(E1).max()

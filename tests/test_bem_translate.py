@@ -1,11 +1,10 @@
-"""Rotation-based M2L (translate.py): kernels against the sampled M2L and finite
-differences, serial == parallel, warm-start / zero-iteration path, old path agreement."""
+"""Rotation-based M2L (translate.py): against direct sums over the surface nodes and finite
+differences, serial == parallel, warm-start / zero-iteration path, Newton's third law."""
 import numpy as np
 import pytest
 
-from lammps_plugin.bem import Solver, kernels, solve, translate
-from lammps_plugin.bem.mesh import real_sph_harm
-from lammps_plugin.bem.operator import _packed_grids
+from lammps_plugin.bem import Solver, direct_field, solve, translate
+from lammps_plugin.bem.mesh import real_sph_harm, sphere_grid
 from lammps_plugin.bem.testing import random_agglomerate
 
 RP = 10e-6
@@ -17,26 +16,41 @@ def _deg(L):
     return np.concatenate([np.full(2 * l + 1, l) for l in range(L + 1)])
 
 
-def test_rotation_m2l_matches_sampled_m2l():
-    """Well separated spheres (centre distances >= 3.5 a): the sampled M2L's aliasing is
-    ~(1/2.5)^(L+2) ~ 1e-6 there, so both must agree to that level."""
+def _node_charges(C, c, r, Lg):
+    """Surface nodes (M, 3) and their charges sigma * w (M,) of densities C on spheres (c, r),
+    on the product grid of degree Lg (exact quadrature for degree <= 2 Lg + 1)."""
+    g = sphere_grid(Lg)
+    Y = real_sph_harm(L, np.arccos(np.clip(g.nodes[:, 2], -1, 1)), np.arctan2(g.nodes[:, 1], g.nodes[:, 0]))
+    X = (c[:, None, :] + r[:, None, None] * g.nodes[None]).reshape(-1, 3)
+    qw = ((C @ Y.T) * r[:, None] ** 2 * g.weights[None, :]).ravel()
+    return X, qw
+
+
+def test_rotation_m2l_matches_direct_node_sums():
+    """Well separated spheres (centre distances >= 3.5 a): Pi_lm[eps0 E_others . n] from the
+    M2L (-l/a_i B_lm) equals the projection of the field of the other spheres' node charges
+    (a direct sum over a fine grid, degree 40) at sphere i's nodes, to 1e-9."""
     rng = np.random.default_rng(3)
     c = np.array([[0.0, 0, 0], [3.6, 0.4, -0.2], [-0.5, 3.8, 0.9], [1.0, -1.2, 4.1]])
     r = rng.uniform(0.9, 1.1, 4)
     C = rng.standard_normal((4, (L + 1) ** 2))
-    W = kernels.multipole_weights(C, r, L)
-    o1 = np.empty_like(C)
-    kernels.local_normal_field_coeffs_v2(c, r, np.ascontiguousarray(W.real),
-                                         np.ascontiguousarray(W.imag), L, np.log(1e-14),
-                                         *_packed_grids(L), o1)
     B = np.empty_like(C)
     translate.m2l_local(c, r, C, L, L, L, np.log(1e-14), *translate.sparse_tables(L), B)
     o2 = -_deg(L)[None, :] / r[:, None] * B
-    assert np.abs(o1 - o2).max() <= 2e-6 * np.abs(o1).max()
+    g = sphere_grid(40)        # fine target grid: its projection does not alias degrees > L
+    o1 = np.empty_like(C)
+    for i in range(4):
+        others = [j for j in range(4) if j != i]
+        X, qw = _node_charges(C[others], c[others], r[others], 40)
+        tgt = c[i] + r[i] * g.nodes
+        e = direct_field(X, qw, tgt)                      # sum_k q_k (x - x_k)/(4 pi |x - x_k|^3)
+        o1[i] = (g.proj @ np.einsum("kd,kd->k", e, g.nodes))[: (L + 1) ** 2]
+    assert np.abs(o1 - o2).max() <= 1e-9 * np.abs(o1).max()
 
 
 def test_local_potential_matches_multipole_series():
-    """B (degree L+1) resampled at points inside ball i = exact exterior series of sphere j."""
+    """B (degree L+1) resampled at points inside ball i = the potential of sphere j's density,
+    summed directly over its nodes (fine grid: the quadrature error is round-off here)."""
     rng = np.random.default_rng(4)
     c = np.array([[0.0, 0, 0], [2.3, 0.5, -0.7]])
     r = np.array([1.0, 0.8])
@@ -50,12 +64,9 @@ def test_local_potential_matches_multipole_series():
     x = c[0] + rho * r[0] * u
     th, ph = np.arccos(u[:, 2]), np.arctan2(u[:, 1], u[:, 0])
     p_loc = (real_sph_harm(L + 1, th, ph) * rho ** _deg(L + 1)[None, :]) @ B[0]
-    W = kernels.multipole_weights(C, r, L)
-    E = np.zeros((20, 3))
-    P = np.zeros(20)
-    kernels.multipole_field(np.ascontiguousarray(x), np.zeros(20, np.int64), c, r, W, L,
-                            np.log(1e-300), False, E, P)
-    np.testing.assert_allclose(p_loc, P, rtol=0, atol=1e-6 * np.abs(P).max())
+    X, qw = _node_charges(C[1:], c[1:], r[1:], 40)
+    P = (qw[None, :] / (4 * np.pi * np.linalg.norm(x[:, None, :] - X[None], axis=2))).sum(axis=1)
+    np.testing.assert_allclose(p_loc, P, rtol=0, atol=1e-9 * np.abs(P).max())
 
 
 def test_gradient_and_angular_matrices_by_finite_differences():
@@ -135,16 +146,12 @@ def test_zero_iteration_warm_start_gives_the_same_forces(cluster20):
     assert np.abs(r3.forces - cold.forces).max() <= 2e-3 * Fm
 
 
-def test_new_path_vs_sampled_path(cluster20):
-    """Both discretise the same operator; they differ by the sampled path's aliasing at
-    near-contact (measured ~5e-4 of max|F| here)."""
+def test_internal_forces_obey_newton_and_angular_momentum(cluster20):
+    """Internal forces and torques of 20 touching spheres: Newton's third law and zero total
+    angular momentum, to 1e-5 of the force scale."""
     c, q = cluster20
     a = solve(c, [RP] * 20, q, 10.0)
-    b = solve(c, [RP] * 20, q, 10.0, far_field="sampled")
-    Fm = np.linalg.norm(b.forces, axis=1).max()
-    assert np.abs(a.forces - b.forces).max() <= 3e-3 * Fm
-    assert abs(a.interaction_energy - b.interaction_energy) <= 2e-3 * abs(b.interaction_energy)
-    # internal forces and torques: Newton's third law and zero total angular momentum
+    Fm = np.linalg.norm(a.forces, axis=1).max()
     assert np.linalg.norm(a.forces.sum(axis=0)) <= 1e-5 * Fm
     Ttot = a.torques.sum(axis=0) + np.cross(c, a.forces).sum(axis=0)
     assert np.linalg.norm(Ttot) <= 1e-5 * Fm * RP * 10

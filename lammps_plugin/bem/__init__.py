@@ -16,19 +16,20 @@ charge on a Gauss x trapezoid product grid of n_patches = 2 (L+1)^2 nodes
 conservation (Eq. 12, the l = 0 coefficient is fixed to q_i/(4 pi a_i^2 kappa_0)),
 and exact exterior multipole evaluation between spheres (no near-singular
 quadrature).  Eq. (10) is solved by GMRES, left-preconditioned by the self-operator.
-Default far field ('multipole'): rotation-based O(p^3) multipole-to-local
-translation per sphere pair (translate.py; exact Galerkin projection of the
-truncated series), one numba pair kernel per operator application (from 200
-spheres on, far spheres through octree cell multipoles, spheretree.py); the same
-local expansions (degree L+1) give the true residual, the forces and torques
-(coefficient space, exact) and the energy; inexact-Krylov GMRES (matvec
-truncation relaxed to 0.1 tol / residual of the warm start).  'sampled' keeps the
-previous discrete-M2L path for comparison.
+Far field: rotation-based O(p^3) multipole-to-local translation per sphere pair
+(translate.py; exact Galerkin projection of the truncated series), one numba pair
+kernel per operator application (from 200 spheres on, far spheres through octree
+cell multipoles, spheretree.py); the same local expansions (degree L+1) give the
+true residual, the forces and torques (coefficient space, exact) and the energy;
+inexact-Krylov GMRES (matvec truncation relaxed to 0.1 tol / residual of the warm
+start).  Earlier comparison paths (sampled discrete M2L, nodal direct / treecode far
+sums) are retired; their numbers are in docs/accuracy_report.md.
 Modules: mesh (grid, Y_lm), translate (rotation M2L, coefficient rotation), spheretree (cell
-multipoles over an octree of spheres), kernels (numba sums, multipoles, discrete M2L),
-treecode (Barnes-Hut, Cartesian Taylor multipoles), operator (matvec), gmres,
-solver (API), forces (Eq. 11), energy (Eq. D1/D3), reference (exact multipole
-re-expansion solver, independent author), testing (agglomerate generator).
+multipoles over an octree of spheres), solver (the equations and the API), gmres,
+forces (Eq. 11, an external field's part), treecode and kernels (point-charge field sums
+for users and verification: Barnes-Hut with Cartesian Taylor multipoles, direct sum),
+reference (exact multipole re-expansion solver, independent author), testing (agglomerate
+generator).
 
 ``n_patches`` must be of the form 2 (L+1)^2 (8, 18, 32, 50, 72, ..., 392, ..., 1568; L = 1 is the
 induced-dipole model, L = 2 adds quadrupoles);

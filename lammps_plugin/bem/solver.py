@@ -1,7 +1,42 @@
 """Solve the polarisation problem of N charged dielectric spheres (Eqs. 3, 7-13, 11, D1).
 
-See :mod:`.operator` for the discretisation (spectral Nyström/Galerkin per sphere,
-analytic self-operator, exact charge conservation, exact near-field evaluation).
+Unknown: the *total* surface charge density sigma = sigma_f + sigma_b (vacuum-kernel
+charge, C/m^2) on every sphere, as spherical-harmonic coefficients c_{i,lm}
+(see :mod:`.mesh`).  The interface condition, Eq. (3) with E the principal-value
+(mean of inside/outside) field,
+
+    kbar_i sigma + eps0 dk_i (E_self + E_others + E_ext) . n = sigma_f          (3)
+
+is split into the sphere's own field and the field of all other spheres:
+
+* Own sphere, analytic: a degree-l density c Y_lm on a sphere of radius a has
+  potential a c Y_lm (r/a)^l / (eps0 (2l+1)) inside and a c Y_lm (a/r)^(l+1) /
+  (eps0 (2l+1)) outside, so its principal-value normal field is
+  eps0 E_self.n = + c Y_lm / (2 (2l+1)).  (The paper's Eq. 14 with I_ii = 0 and
+  centroid collocation is a low-order approximation of this operator.)  Eq. (3) for degree l
+  therefore reads  D_il c_lm + dk_i [eps0 (E_others + E_ext).n]_lm = sigma_f delta_l0,
+  with D_il = kbar_i + dk_i / (2 (2l+1)); D_i0 = kappa_0.
+* Degree 0: the flux of E_others + E_ext through S_i vanishes (Gauss), so
+  c_i00 = sqrt(4 pi) q_i / (4 pi a_i^2 kappa_0) *exactly*; it is fixed, not solved
+  for -- Eq. (12) (net charge q_i / kappa_0, i.e. q_i for kappa_0 = 1) holds to
+  round-off for any kappa_p.
+* Other spheres: sphere j's density of degree L is exactly an exterior multipole series
+  about c_j (exact for any target outside S_j, however small the gap -- no near-singular
+  quadrature), translated to a local series about c_i by rotation-based exact M2L per pair
+  (:mod:`.translate`); far spheres grouped into octree cells from 200 spheres on
+  (:mod:`.spheretree`).  Since psi_j is harmonic in ball i,
+  Pi_lm[eps0 E_j . n] = -(l / a_i) Pi_lm[eps0 psi_j] exactly per degree.
+
+The linear system solved by GMRES is Eq. (10) left-preconditioned by D^-1:
+
+    x + D^-1 dk Pi_{l>=1}[ e_others(x) . n ] = -D^-1 dk Pi_{l>=1}[ (e_others(c00) + e_ext) . n ]
+
+with Pi the (exact) spherical-harmonic projection and e = eps0 E.  Forces and torques
+(Eq. 11) and the energy (Eq. D1/D3) come from the same local expansions (degree L+1), in
+coefficient space (exact); an external field's contribution by nodal quadrature
+(:mod:`.forces`).  Earlier far-field paths (a sampled discrete M2L, nodal direct and
+treecode sums) were retired; their measured accuracy and cost are in
+docs/accuracy_report.md ("Retired far-field paths").
 """
 from __future__ import annotations
 
@@ -14,7 +49,6 @@ from . import spheretree, translate
 from .gmres import gmres
 from .mesh import degree_from_n_patches, sphere_grid
 from ..constants import EPS0
-from .operator import InteractionField, rnear_factor
 
 __all__ = ["solve", "Solver", "BEMResult", "BEMConvergenceWarning", "EPS0"]
 
@@ -188,26 +222,16 @@ class Solver:
     200) spheres on, far spheres enter through the cell multipoles of an octree
     (:mod:`.spheretree`, same truncation tolerance).  :meth:`rotate_warm_start` turns the
     stored solution with the spheres (the coupling does it for fragments that spun).
-
-    ``far_field`` (how the field of the other spheres is evaluated): 'multipole'
-    (default: rotation-based exact M2L of :mod:`.translate`, one pair kernel for the
-    matvec, the residual, the forces and the energy), 'sampled' (the previous
-    multipole path: discrete M2L by sampling + projection, nodal force field, see
-    :class:`.operator.InteractionField`), 'direct' or 'tree'.
     """
 
     def __init__(self, radii, charges, kappa_p, kappa_0=1.0, *, n_patches=392, tol=1e-4,
-                 far_field="multipole", maxiter=600, on_fail="warn", parallel=None):
+                 maxiter=600, on_fail="warn", parallel=None):
         self.radii, self.charges, self.kappa_p, self.kappa_0, self.tol = _validate_static(
             radii, charges, kappa_p, kappa_0, tol)
         self.L = degree_from_n_patches(n_patches)
         self.grid = sphere_grid(self.L)
-        if far_field not in ("multipole", "sampled", "direct", "tree"):
-            raise ValueError(
-                f"far_field must be 'multipole', 'sampled', 'direct' or 'tree', got {far_field!r}")
         if on_fail not in ("warn", "raise"):
             raise ValueError(f"on_fail must be 'warn' or 'raise', got {on_fail!r}")
-        self.far_field = far_field
         self.maxiter = int(maxiter)
         self.on_fail = on_fail
         N = self.radii.size
@@ -220,7 +244,6 @@ class Solver:
         self.sigma0 = self.charges / (4.0 * np.pi * self.radii ** 2 * k0)   # total uniform part
         self.c00 = self.sigma0 * np.sqrt(4.0 * np.pi)
         self.wphys = self.radii[:, None] ** 2 * self.grid.weights[None, :]  # (N, n) m^2
-        self.rnear = rnear_factor(self.L, self.tol)
         self._x = None  # warm start (N, ncoef-1)
         self._warned_resolution = False
         self.N = N
@@ -249,18 +272,6 @@ class Solver:
         self._x = out[:, 1:]
 
     # -- helpers --------------------------------------------------------------
-    def _build_field(self, centers):
-        g = self.grid
-        X = (centers[:, None, :] + self.radii[:, None, None] * g.nodes[None, :, :]).reshape(-1, 3)
-        group = np.repeat(np.arange(self.N), g.n)
-        tree = None
-        if self.far_field == "tree":
-            from .treecode import NodeTree
-            tree = NodeTree(centers, self.radii, g.nodes)
-        method = "multipole" if self.far_field == "sampled" else self.far_field
-        return X, InteractionField(g, centers, self.radii, X, group, self.rnear,
-                                   method=method, tree=tree)
-
     def _en(self, e):
         """Normal component at the nodes: (N*n,3) -> (N,n)."""
         n = self.grid.n
@@ -279,51 +290,10 @@ class Solver:
                     f"n_patches >= {2 * (L_need + 1) ** 2} resolves this gap (warned once per Solver)",
                     BEMResolutionWarning, stacklevel=2)
                 self._warned_resolution = True
-        if self.far_field == "multipole":
-            with _blas_serial():
-                return self._solve_m2l(centers, external_field)
-        g = self.grid
-        N, nc = self.N, g.ncoef
-        X, field = self._build_field(centers)
-        eext = _external_field(external_field, X)
-        if eext is not None:
-            eext = EPS0 * eext  # eps0 E_ext [C/m^2]
-        scale = (self.dk[:, None] / self.D)[:, 1:]                        # (N, nc-1)
-        field_tol = 0.1 * self.tol
+        with _blas_serial():
+            return self._solve_m2l(centers, external_field)
 
-        # right-hand side: fixed monopoles + external field
-        C0 = np.zeros((N, nc))
-        C0[:, 0] = self.c00
-        b = field.normal_field_coeffs(C0, tol_f=field_tol)
-        if eext is not None:
-            b = b + self._en(eext) @ g.proj.T
-        rhs = -scale * b[:, 1:]
-
-        coupled = np.any(self.dk != 0.0)
-
-        def matvec(x):
-            C = np.zeros((N, nc))
-            C[:, 1:] = x.reshape(N, nc - 1)
-            return x + (scale * field.normal_field_coeffs(C, tol_f=field_tol)[:, 1:]).ravel()
-
-        if coupled:
-            x0 = self._x.ravel() if self._x is not None else None
-            x, it, res = gmres(matvec, rhs.ravel(), x0=x0, tol=self.tol, maxiter=self.maxiter)
-            if not (res <= self.tol):
-                msg = (f"BEM GMRES did not converge: relative residual {res:.3e} > tol "
-                       f"{self.tol:.1e} after {it} iterations")
-                if self.on_fail == "raise":
-                    raise RuntimeError(msg)
-                warnings.warn(msg, BEMConvergenceWarning, stacklevel=2)
-            x = x.reshape(N, nc - 1)
-        else:
-            x, it, res = np.zeros((N, nc - 1)), 0, 0.0
-        self._x = x.copy()
-        C = C0.copy()
-        C[:, 1:] = x
-        return self._postprocess(centers, X, field, C, eext, it, res)
-
-    # -- default path: rotation-based M2L (translate.py) ------------------------
+    # -- the solve: rotation-based M2L (translate.py) ---------------------------
     def _local(self, centers, C, Q, tol_f, tree=None):
         """Local coefficients (N, (Q+1)^2) of the potential of the other spheres on each S_i
         (far spheres grouped into the cells of ``tree``, a :class:`.spheretree.SphereTree`)."""
@@ -467,29 +437,9 @@ class Solver:
             normals=np.asarray(g.nodes), coefficients=C, iterations=int(it),
             residual=float(res), L=self.L)
 
-    def _postprocess(self, centers, X, field, C, eext, it, res):
-        from .energy import electrostatic_energy
-        from .forces import forces_and_torques
-        g = self.grid
-        N, n = self.N, g.n
-        S = C @ g.Y.T
-        qw = S * self.wphys
-        e = field.node_field(C, tol_f=min(1e-2 * self.tol, 1e-7))
-        if eext is not None:
-            e = e + eext
-        F, T = forces_and_torques(qw, e.reshape(N, n, 3), g.nodes, self.radii, self.kappa_0)
-        U, Uint = electrostatic_energy(centers, self.radii, self.charges, self.kappa_0, g, C)
-        sigma_f = self.charges / (4.0 * np.pi * self.radii ** 2)
-        return BEMResult(
-            forces=F, torques=T, energy=U, interaction_energy=Uint,
-            sigma_b=S - sigma_f[:, None], sigma=S,
-            patch_centers=X.reshape(N, n, 3), patch_areas=self.wphys.copy(),
-            normals=np.asarray(g.nodes), coefficients=C, iterations=int(it),
-            residual=float(res), L=self.L)
-
 
 def solve(centers, radii, charges, kappa_p, kappa_0=1.0, *, n_patches=392, tol=1e-4,
           external_field=None, **kwargs) -> BEMResult:
-    """One-shot solve; see :class:`Solver` (kwargs: far_field, maxiter, on_fail)."""
+    """One-shot solve; see :class:`Solver` (kwargs: maxiter, on_fail, parallel)."""
     return Solver(radii, charges, kappa_p, kappa_0, n_patches=n_patches, tol=tol,
                   **kwargs).solve(centers, external_field=external_field)

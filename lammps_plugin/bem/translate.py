@@ -14,10 +14,10 @@ For each ordered pair (target i, source j), d = c_i - c_j = D dhat:
        T(n,l,m) = (-1)^(n+m) (n+l)! / ((l-m)! (n+m)!) N_lm / N_nm,
        N_lm = sqrt((2l+1)/(4 pi) (l-m)!/(l+m)!);
 
-3. and rotated back.  Degrees: source p_ij and target q_ij from the convergence
-   ratios as in :func:`.kernels.local_normal_field_coeffs_v2`.  Unlike the sampled
-   (discrete) M2L this is the exact Galerkin projection of the truncated series
-   (no aliasing at near-contact).
+3. and rotated back.  Degrees: source p_ij and target q_ij from the worst-case
+   multipole/local convergence ratios a_j/(D - a_i), a_i/(D - a_j) and the field
+   tolerance (for contacts both equal L).  Unlike a sampled (discrete) M2L this is the
+   exact Galerkin projection of the truncated series (no aliasing at near-contact).
 
 From the local coefficients B (degree L+1) the solver gets the matvec,
 Pi_lm[eps0 E.n] = -(l/a_i) B_lm, the field at the nodes (eps0 E = -grad p, via the

@@ -44,7 +44,7 @@ from numba import njit, prange
 
 from .kernels import INV_FOUR_PI, direct_field_kernel
 
-__all__ = ["treecode_field", "direct_field", "tol_to_params", "NodeTree"]
+__all__ = ["treecode_field", "direct_field", "tol_to_params"]
 
 
 def tol_to_params(tol):
@@ -398,25 +398,6 @@ class _Tree:
         _evaluate(tg, self.spts, sq, self.sgroup, self.start, self.end, self.child, self.nchild,
                   self.lo, self.hi, self.center, self.radius, mom, ks, deg, m1, m2, p1, nlow,
                   float(theta), ex_ptr, ex_ids, sph_c, sph_r, out)
-        return out
-
-
-class NodeTree:
-    """Treecode over all sphere nodes for the BEM far field (with per-target exclusions)."""
-
-    def __init__(self, centers, radii, unodes, leaf_size=48):
-        self.centers = np.ascontiguousarray(centers, float)
-        self.radii = np.ascontiguousarray(radii, float)
-        N = self.centers.shape[0]
-        n = unodes.shape[0]
-        pts = (self.centers[:, None, :] + self.radii[:, None, None] * unodes[None]).reshape(-1, 3)
-        self.tree = _Tree(pts, leaf_size, group=np.repeat(np.arange(N), n))
-
-    def far_field(self, qw, targets, ex_ptr, ex_ids, out, tol=None):
-        # the exclusion balls are slightly inflated so that round-off in the node
-        # positions can never put an excluded node outside its ball
-        self.tree.evaluate(qw, targets, 1e-5 if tol is None else tol, ex_ptr, ex_ids,
-                           self.centers, self.radii * (1 + 1e-9), out)
         return out
 
 
