@@ -158,3 +158,16 @@ def test_a_study_resumes_from_its_committed_table(tmp_path):
     s["fixed"] = {**TINY, "gap0": 2e-6}
     with pytest.raises(ValueError, match="run neutral__vim0.2 was run with gap0 = 1e-06"):
         sweep.run_sweep(s, workers=1, progress=False)
+    # the study report reads only the committed table and series
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    out = subprocess.run([sys.executable, str(ROOT / "driver" / "study_report.py"), "--out", str(tmp_path / "study")],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    text = (tmp_path / "study" / "tables.md").read_text()
+    assert "## The study at the paper's settings (2 runs)" in text
+    theta = {name: float(r["theta_fr"]) for name, r in table.items()}
+    assert f"| 0.2 | {theta['neutral__vim0.2']:.2f} (1) |" in text and (tmp_path / "study" / "fig7a_theta_fr.png").exists()
