@@ -197,8 +197,46 @@ def multipole_tables(main_rows, mp_rows, out: Path) -> list[str]:
                         out / f"multipoles_nagg_v{v:g}.png")
         if p:
             lines.append(f"\nFigure: `{p.name}`")
+    p = models_figure(models, vims, out / "multipoles_quantities.png")
+    if p:
+        lines.append(f"\nFigure: `{p.name}` (Θ_fr, f_C,id, f_C,op per model, ± standard error over the impact points)")
     lines.append("")
     return lines
+
+
+def models_figure(models, vims, path: Path) -> Path | None:
+    """Θ_fr, f_C,id and f_C,op of each polarization model, one panel per quantity, one line per v_im."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.4))
+    found = False
+    for v in vims:
+        for ax, key, ylabel in zip(axes, ("theta_fr", "f_C_id", "f_C_op"), (r"$\Theta_{fr}$", r"$f_{C,id}$", r"$f_{C,op}$")):
+            xs, ms, es = [], [], []
+            for k, (label, case, rows) in enumerate(models):
+                sel = [r for r in rows if r["case"] == case and float(r["vim"]) == v
+                       and str(r.get("charge_seed", "1")) in ("1", "1.0")]
+                m, e = mean_se(sel, key)
+                if np.isfinite(m):
+                    xs.append(k), ms.append(m), es.append(e if np.isfinite(e) else 0.0)
+            if xs:
+                ax.errorbar(xs, ms, yerr=es, marker="o", capsize=3, label=f"$v_{{im}}$ = {v:g} m/s")
+                ax.set_ylabel(ylabel)
+                found = True
+    if not found:
+        plt.close(fig)
+        return None
+    for ax in axes:
+        ax.set_xticks(range(len(models)))
+        ax.set_xticklabels([m[0].replace(" (", "\n(") for m in models], fontsize=7)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path
 
 
 def rest_tables(rows, out: Path) -> list[str]:
