@@ -130,9 +130,10 @@ def study_tables(rows, out: Path) -> list[str]:
     return lines
 
 
-def nagg_figure(out: Path, names: dict[str, str], title: str, path: Path) -> Path | None:
+def nagg_figure(out: Path, names: dict[str, str], title: str, path: Path, paper_axis: bool = False) -> Path | None:
     """N_agg(t) of the named runs (label -> run name) from the committed series, log time axis,
-    with the three readings marked."""
+    with the three readings marked; ``paper_axis``: a second time axis, t x 100 in seconds, on
+    which the paper's Fig. 6 would lie if its T = 0.085 s were the 340,000 steps of 2.5e-9 s."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -157,7 +158,10 @@ def nagg_figure(out: Path, names: dict[str, str], title: str, path: Path) -> Pat
     ax.set_xlim(1e-2, 90)
     ax.set_xlabel("t [ms] (dotted: 0.85, 5, 85 ms)")
     ax.set_ylabel("$N_{agg}$")
-    ax.set_title(title, fontsize=9)
+    ax.set_title(title, fontsize=9, pad=24 if paper_axis else 6)
+    if paper_axis:
+        top = ax.secondary_xaxis("top", functions=(lambda t: t * 0.1, lambda t: t / 0.1))
+        top.set_xlabel("t × 100 [s]: the paper's Fig. 6 axis if T = 340,000 dt_C", fontsize=7)
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=150)
@@ -321,7 +325,8 @@ def main(argv=None):
         lines += study_tables(main_rows, out)
         p6 = nagg_figure(out, {c: f"{c}__rot0_vim0.2" if c == "neutral" else f"{c}__charge_seed1_rot0_vim0.2"
                                for c in ("neutral", "kp1", "kp4", "kp10")},
-                         "Fig. 6: $v_{im}$ = 0.2 m/s, impact point 0, charge realization 1", out / "fig6_nagg_v0.2.png")
+                         "Fig. 6: $v_{im}$ = 0.2 m/s, impact point 0, charge realization 1", out / "fig6_nagg_v0.2.png",
+                         paper_axis=True)
         if p6:
             lines += [f"Figure: `{p6.name}`", ""]
     mp = ok_rows(out / "multipoles.csv")
