@@ -104,6 +104,24 @@ def study_tables(rows, out: Path) -> list[str]:
                    for k, _ in READINGS]
             lines.append(f"| {v:g} | {_label(c)} | " + " | ".join(th + dth)
                          + f" | {fmt(1e3 * a['t_nagg_max_s_mean'], 1e3 * a['t_nagg_max_s_sem'], 2)} |")
+    lines += ["", "### Late changes: how many runs still change N_agg after 0.85 ms and after 5 ms", "",
+              "| case | runs | N_agg changes after 0.85 ms | after 5 ms | largest \\|N_agg(85 ms) − N_agg(0.85 ms)\\| | "
+              "largest \\|N_agg(85 ms) − N_agg(5 ms)\\| |", "|---|---|---|---|---|---|"]
+    for c in cases:
+        sel = [r for r in rows if r["case"] == c]
+        late1 = late5 = 0
+        d1 = d5 = 0
+        for r in sel:
+            f = out / "nagg" / f"{r['name']}.csv"
+            if not f.exists():
+                continue
+            a = np.loadtxt(f, delimiter=",", skiprows=1, ndmin=2)
+            t, n = a[:, 0], a[:, 1]
+            at = lambda when: n[np.searchsorted(t, when + 1e-12, side="right") - 1]  # noqa: E731
+            late1 += int(np.any(np.diff(n[t > 8.5e-4 - 1e-12]) != 0) or at(8.5e-4) != n[-1])
+            late5 += int(at(5e-3) != n[-1])
+            d1, d5 = max(d1, abs(n[-1] - at(8.5e-4))), max(d5, abs(n[-1] - at(5e-3)))
+        lines.append(f"| {_label(c)} | {len(sel)} | {late1} | {late5} | {d1:.0f} | {d5:.0f} |")
     lines += ["", "### Contacts, energy, structure", "",
               "| v_im | case | f_C,id | f_C,op | ΔU/U0 | D_f (runs with a fit) | largest fragment |",
               "|---|---|---|---|---|---|---|"]
