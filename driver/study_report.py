@@ -308,25 +308,31 @@ def rest_tables(rows, out: Path) -> list[str]:
 
 
 def adapt_tables(rows) -> list[str]:
+    """The adaptive rule against the fixed 40-step rule, and against itself with the initial gap
+    moved by 1e-15 m (the chaos floor: any change of a trajectory after the impact grows)."""
     if not rows:
         return []
     lines = ["## The adaptive rule against the fixed 40-step rule (κ_p = 10, 392 nodes, first 1 ms)", "",
-             "| v_im | rot | Θ_fr adapt | Θ_fr fixed 40 | solves adapt | solves fixed | wall adapt [s] | wall fixed [s] |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| v_im | rot | Θ_fr adapt | Θ_fr fixed 40 | Θ_fr adapt, gap0 + 1e-15 m | solves adapt | solves fixed | "
+             "wall adapt [s] | wall fixed [s] |", "|---|---|---|---|---|---|---|---|---|"]
     key = {(r["vim"], r["rot"], r["case"]): r for r in rows}
-    diffs = []
+    d_rule, d_chaos = [], []
     for v, rot in sorted({(r["vim"], r["rot"]) for r in rows}, key=lambda k: (float(k[0]), k[1])):
-        a, f = key.get((v, rot, "adapt")), key.get((v, rot, "fixed40"))
+        a, f, c = (key.get((v, rot, k)) for k in ("adapt", "fixed40", "adapt_gap0_plus_1fm"))
         g = lambda r, k, d=3: f"{float(r[k]):.{d}f}" if r else "–"  # noqa: E731
-        lines.append(f"| {v} | {rot} | {g(a, 'theta_fr')} | {g(f, 'theta_fr')} | {g(a, 'n_bem_updates', 0)} | "
-                     f"{g(f, 'n_bem_updates', 0)} | {g(a, 'wall_time_s', 0)} | {g(f, 'wall_time_s', 0)} |")
+        lines.append(f"| {v} | {rot} | {g(a, 'theta_fr')} | {g(f, 'theta_fr')} | {g(c, 'theta_fr')} | "
+                     f"{g(a, 'n_bem_updates', 0)} | {g(f, 'n_bem_updates', 0)} | {g(a, 'wall_time_s', 0)} | "
+                     f"{g(f, 'wall_time_s', 0)} |")
         if a and f:
-            diffs.append(float(a["theta_fr"]) - float(f["theta_fr"]))
-    if diffs:
-        d = np.array(diffs)
-        se = d.std(ddof=1) / np.sqrt(d.size) if d.size > 1 else float("nan")
-        lines += ["", f"Θ_fr(adapt) − Θ_fr(fixed 40) over {d.size} paired runs: mean {d.mean():+.3f} ± {se:.3f}, "
-                  f"max |Δ| {np.abs(d).max():.3f}.", ""]
+            d_rule.append(float(a["theta_fr"]) - float(f["theta_fr"]))
+        if a and c:
+            d_chaos.append(float(a["theta_fr"]) - float(c["theta_fr"]))
+    for name, d in (("adapt − fixed 40", d_rule), ("adapt − adapt with gap0 + 1e-15 m", d_chaos)):
+        d = np.array(d)
+        if d.size:
+            lines.append(f"\nΘ_fr({name}) over {d.size} paired runs: rms {np.sqrt((d ** 2).mean()):.3f}, "
+                         f"max |Δ| {np.abs(d).max():.3f}.")
+    lines.append("")
     return lines
 
 
