@@ -5,6 +5,7 @@ Kept in the package so that ``dask.distributed`` workers can import the run func
 from __future__ import annotations
 
 import csv
+import fcntl
 import itertools
 import shutil
 from pathlib import Path
@@ -266,12 +267,16 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
                 forces_dir.mkdir(parents=True, exist_ok=True)
                 np.savetxt(forces_dir / f"{row['name']}.csv", np.sort(fn), fmt="%.6g", header="fn_over_fc",
                            comments="")
-            done[row["name"]] = row
             order = {j["name"]: k for k, j in enumerate(jobs)}
             path = _resolve(table)
             path.parent.mkdir(parents=True, exist_ok=True)
-            write_csv(path.with_suffix(".tmp"), sorted(done.values(), key=lambda r: order.get(r["name"], 1 << 30)))
-            path.with_suffix(".tmp").replace(path)
+            # read-merge-write under a lock: another sweep writing the same table loses nothing
+            with open(path.with_suffix(".lock"), "w") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+                done.update(read_table(path))
+                done[row["name"]] = row
+                write_csv(path.with_suffix(".tmp"), sorted(done.values(), key=lambda r: order.get(r["name"], 1 << 30)))
+                path.with_suffix(".tmp").replace(path)
 
     if scheduler:
         from dask.distributed import Client, LocalCluster, as_completed
