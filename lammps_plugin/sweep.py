@@ -333,7 +333,7 @@ def _case_order(case: str):
         return (2, 0.0, case)
 
 
-def _errorbar_plot(agg, cases, key, ylabel, path, std=True, zero=False, colors=None):
+def _errorbar_plot(agg, cases, key, ylabel, path, std=True, zero=False, colors=None, err=None):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -343,7 +343,8 @@ def _errorbar_plot(agg, cases, key, ylabel, path, std=True, zero=False, colors=N
     for c in cases:
         sel = [a for a in agg if a["case"] == c]
         ax.errorbar([a["vim"] for a in sel], [a[f"{key}_mean"] if f"{key}_mean" in a else a[key] for a in sel],
-                    yerr=[a[f"{key}_std"] for a in sel] if std else None, marker="o", capsize=3, label=_label(c),
+                    yerr=[a[err] for a in sel] if err else ([a[f"{key}_std"] for a in sel] if std else None),
+                    marker="o", capsize=3, label=_label(c),
                     color=(colors or {}).get(c))
     if zero:
         ax.axhline(0, color="grey", lw=0.8)
@@ -371,7 +372,7 @@ def plot(agg: list[dict], out: Path) -> list[Path]:
                                "fig11b_delta_U.png")]
     _errorbar_plot(agg, cases, "theta_fr", r"$\Theta_{fr}$", paths[0], colors=colors)
     _errorbar_plot(agg, charged, "delta_theta_fr", r"$\Delta\Theta_{fr} = \Theta_{fr,Neu} - \Theta_{fr,Ch}$",
-                   paths[1], std=False, zero=True, colors=colors)
+                   paths[1], std=False, zero=True, colors=colors, err="delta_theta_fr_sem")   # ± standard error
     fig, ax = plt.subplots(figsize=(4.5, 3.5))
     for c in charged:
         sel = [a for a in agg if a["case"] == c]
