@@ -32,9 +32,17 @@ READINGS = (("850us", "0.85 ms"), ("5ms", "5 ms"), ("85ms", "85 ms"))
 
 
 def ok_rows(path: Path) -> list[dict]:
+    """The table's finished rows; D_f re-judged by the analysis's current criterion (rows written
+    before DF_MAX_SE existed carry a fit that the criterion now rejects)."""
+    from lammps_plugin.postprocess.impact_stats import DF_MAX_SE
     from lammps_plugin.sweep import read_table
 
-    return [r for r in read_table(path).values() if r.get("status") == "ok"] if path.exists() else []
+    rows = [r for r in read_table(path).values() if r.get("status") == "ok"] if path.exists() else []
+    for r in rows:
+        se = r.get("df_largest_se", "")
+        if se not in ("", "nan") and float(se) > DF_MAX_SE:
+            r["df_largest"] = "nan"
+    return rows
 
 
 def fmt(m, se, digits=2):

@@ -19,8 +19,10 @@ Rules (stated, and tested in tests/test_impact_stats.py):
 * R_g (Eq. 22) of the largest fragment at the final frame, in units of r_pc, and its
   mass-radius fractal dimension D_f (lammps_plugin.agglomerate.fractal_dimension) with its
   standard error, only where a mass-radius fit means something: the fragment holds at least
-  ``DF_MIN_PARTICLES`` (30) particles and the fit's radius range [r_pc, R_g + r_pc] spans at
-  least a factor ``DF_MIN_RANGE`` (3), i.e. R_g >= 2 r_pc; NaN otherwise;
+  ``DF_MIN_PARTICLES`` (30) particles, the fit's radius range [r_pc, R_g + r_pc] spans at
+  least a factor ``DF_MIN_RANGE`` (3), i.e. R_g >= 2 r_pc, and the fit's standard error is at
+  most ``DF_MAX_SE`` (0.05: an elongated fragment whose centre of mass lies in a void gives a
+  curved log N(s) and D_f > 3); NaN otherwise (the rejected fit in ``df_largest_fit``);
 * readings at fixed times (the paper's time axis, see docs/study.md): N_agg, Theta_fr and
   f_C at t = 0.85 ms, 5 ms and 85 ms after the first frame (``READ_TIMES_S``), N_agg at
   ``NAGG_TIMES_S``, and the time of the N_agg peak; a time after the run's end reads the last
@@ -49,6 +51,7 @@ from . import clusters
 
 DF_MIN_PARTICLES = 30   # a mass-radius fit needs a fragment of many particles ...
 DF_MIN_RANGE = 3.0      # ... and a radius range (R_g + r_pc)/r_pc of at least this factor
+DF_MAX_SE = 0.05        # ... and a straight log N - log s (fits of compact fragments: 0.016-0.038)
 #: the paper's three candidate time axes (docs/study.md): label -> time after the first frame [s]
 READ_TIMES_S = {"850us": 8.5e-4, "5ms": 5e-3, "85ms": 8.5e-2}
 #: N_agg(t) is read at these times [s] into the per-run row (n_agg_t<microseconds>us columns)
@@ -207,10 +210,12 @@ class ImpactStats(AnalysisBase):
         r["largest_fragment"] = int((labels == big).sum())
         r["rg_largest_over_rpc"] = radius_of_gyration(x[labels == big]) / self.rpc
         # mass-radius D_f (Sec. II E) of the largest fragment, where the fit means something
+        r["df_largest"] = r["df_largest_se"] = r["df_largest_fit"] = float("nan")
         if r["largest_fragment"] >= DF_MIN_PARTICLES and r["rg_largest_over_rpc"] + 1.0 >= DF_MIN_RANGE:
-            r["df_largest"], r["df_largest_se"] = fractal_dimension(x[labels == big], self.radii[labels == big])
-        else:
-            r["df_largest"] = r["df_largest_se"] = float("nan")
+            df, se = fractal_dimension(x[labels == big], self.radii[labels == big])
+            r["df_largest_fit"], r["df_largest_se"] = df, se
+            if se <= DF_MAX_SE:
+                r["df_largest"] = df
         # F_C = 3 pi gamma R of each pair, R = r_i r_j / (r_i + r_j) (r_pc / 2 for equal particles)
         live = np.any(rows[:, 3:] != 0.0, axis=1)
         ri, rj = self.radii[rows[live, 0].astype(int) - 1], self.radii[rows[live, 1].astype(int) - 1]
