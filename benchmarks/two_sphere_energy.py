@@ -10,7 +10,6 @@ exact multipole reference (lammps_plugin.bem.reference), and their relative diff
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import warnings
 
@@ -54,10 +53,9 @@ def main(argv=None):
             print(f"{f'kp={kp:g} {ch}':>16} " + " ".join(f"{r['bem']:7.4f}/{r['reference']:7.4f}" for r in sel))
     print(f"max relative difference BEM vs reference: {max(r['rel_diff'] for r in rows):.2e}")
     if a.csv:
-        with open(a.csv, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+        from lammps_plugin.sweep import write_csv
+
+        write_csv(a.csv, rows)
     if a.plot:
         import matplotlib
 

@@ -52,8 +52,10 @@ def fmt(m, se, digits=2):
 
 
 def vals(rows, key):
-    x = np.array([float(r[key]) if r.get(key, "") not in ("", None) else np.nan for r in rows])
-    return x[np.isfinite(x)]
+    """The finite values of a column (the sweep's own reader)."""
+    from lammps_plugin.sweep import _values
+
+    return _values(rows, key)
 
 
 def mean_se(rows, key):

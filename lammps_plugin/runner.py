@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from . import jkr
+from .deck import read_commands
 from .lammps_loader import new_lammps
 
 INPUTS_DIR = Path(__file__).resolve().parents[1] / "inputs"
@@ -87,20 +88,6 @@ class DeckError(ValueError):
     """Bad input to a deck: the message names the parameter and the allowed range."""
 
 
-def _join_continuations(text: str) -> list[str]:
-    lines, buf = [], ""
-    for raw in text.splitlines():
-        stripped = raw.rstrip()
-        if stripped.endswith("&"):
-            buf += stripped[:-1] + " "
-            continue
-        lines.append(buf + raw)
-        buf = ""
-    if buf:
-        lines.append(buf)
-    return lines
-
-
 def _substitute(s: str, values: dict[str, str]) -> str:
     return re.sub(r"\$\{(\w+)\}", lambda m: values.get(m.group(1), m.group(0)), s)
 
@@ -115,7 +102,7 @@ def deck_variables(deck: Path, inputs_dir: Path = INPUTS_DIR) -> dict[str, str]:
         if path in seen or not path.exists():
             return
         seen.add(path)
-        for line in _join_continuations(path.read_text()):
+        for line in read_commands(path.read_text()):
             m = _VAR_RE.match(line)
             if m and m.group(1) not in out:
                 out[m.group(1)] = m.group(2).split()[0] if m.group(2) else ""

@@ -57,14 +57,6 @@ def expand(spec: dict) -> list[dict]:
     return jobs
 
 
-def _same(a, b) -> bool:
-    """Two variable values equal as a deck would read them (numbers as numbers)."""
-    try:
-        return float(a) == float(b)
-    except (TypeError, ValueError):
-        return str(a) == str(b)
-
-
 def read_table(path) -> dict:
     """A study's per-run table: {run name: row}; {} if there is none yet."""
     path = Path(path)
@@ -78,13 +70,15 @@ def pending(jobs: list[dict], table: dict, retry_failed: bool = False) -> list[d
     """The jobs the table does not hold yet (a failed row counts as done unless
     ``retry_failed``).  A row whose variables differ from its job's is an error: the table
     belongs to another sweep description."""
+    from .runner import _same_value
+
     todo = []
     for j in jobs:
         row = table.get(j["name"])
         if row is None or (retry_failed and row.get("status") == "failed"):
             todo.append(j)
             continue
-        diff = [k for k, v in j["variables"].items() if k in row and not _same(row[k], v)]
+        diff = [k for k, v in j["variables"].items() if k in row and not _same_value(row[k], v)]
         missing = [k for k in j["variables"] if k not in row]
         if diff or missing:
             k = (diff or missing)[0]
@@ -134,7 +128,8 @@ def _vim(row) -> float:
 
 
 def _values(rows, key) -> np.ndarray:
-    x = np.array([float(r.get(key, "nan") if r.get(key, "nan") != "" else "nan") for r in rows])
+    """The finite values of column ``key`` over rows (missing, empty and NaN entries dropped)."""
+    x = np.array([float(v) if (v := r.get(key)) not in (None, "") else np.nan for r in rows], dtype=float)
     return x[np.isfinite(x)]
 
 
@@ -256,6 +251,7 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
     if limit is not None:
         todo = todo[:max(0, limit)]
     rows = {}
+    order = {j["name"]: k for k, j in enumerate(jobs)}
 
     def finished(row):
         series, fn = row.pop("_series", None), row.pop("_fn", None)
@@ -267,7 +263,6 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
                 forces_dir.mkdir(parents=True, exist_ok=True)
                 np.savetxt(forces_dir / f"{row['name']}.csv", np.sort(fn), fmt="%.6g", header="fn_over_fc",
                            comments="")
-            order = {j["name"]: k for k, j in enumerate(jobs)}
             path = _resolve(table)
             path.parent.mkdir(parents=True, exist_ok=True)
             # read-merge-write under a lock: another sweep writing the same table loses nothing

@@ -14,7 +14,6 @@ is taken at the last frame ("final state" = end of the run; see ``--settle``).
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 import numpy as np
@@ -97,9 +96,8 @@ def main(argv=None):
     for row in rows:
         print(f"{str(row['run'])[-40:]:40s} {row['vim']:>6} {row['rot']:>4} {row['n_agg_max']:9d} {row['n_agg']:5d} {row['theta_fr']:9.3f}")
     if args.csv:
-        with open(args.csv, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+        from ..sweep import write_csv
+
+        write_csv(args.csv, rows)
     return 0
 

@@ -36,7 +36,6 @@ Rules (stated, and tested in tests/test_impact_stats.py):
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import sys
@@ -269,10 +268,9 @@ def main(argv=None):
         print(" ".join(f"{s.results[k]:>11.4g}" if isinstance(s.results[k], float) else f"{str(s.results[k]):>11}"
                        for k in keys))
     if a.csv:
-        with open(a.csv, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=list(stats[0].results))
-            w.writeheader()
-            w.writerows(s.results for s in stats)
+        from ..sweep import write_csv
+
+        write_csv(a.csv, [dict(s.results) for s in stats])
     if a.plot:
         import matplotlib
 
