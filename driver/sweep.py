@@ -20,7 +20,8 @@ A study that outlives a working session names a results table and a series folde
 
 Each finished run's row goes into the table at once, its exact N_agg(t) series into the
 series folder, and runs found in the table are skipped: the study resumes from what is
-committed even when the run folders are gone (``--limit N`` runs at most N of the pending
+committed even when the run folders are gone (``--only AXIS=V1,V2`` runs only those,
+e.g. ``--only case=kp1,kp10 --only charge_seed=2``; ``--limit N`` runs at most N of the pending
 runs; ``--retry-failed`` redoes the table's failed rows).
 
 A run is finished iff its folder holds ``summary.json``: runs are written into
@@ -58,19 +59,30 @@ def main(argv=None):
     p.add_argument("--dry-run", action="store_true", help="list the runs (and which are pending) and exit")
     p.add_argument("--table", help="results table (CSV) to resume from and write to; overrides the file's 'table'")
     p.add_argument("--limit", type=int, help="run at most this many pending runs")
+    p.add_argument("--only", action="append", default=[], metavar="AXIS=V1,V2",
+                   help="run only the runs with these values of an axis (or case=NAME,...); repeatable")
     p.add_argument("--retry-failed", action="store_true", help="redo the runs the table records as failed")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
-    from lammps_plugin.sweep import _resolve, failed_runs, pending, plot, plot_nagg, read_table, run_sweep, validate
+    from lammps_plugin.sweep import (_resolve, failed_runs, pending, plot, plot_nagg, read_table, run_sweep, select,
+                                     validate)
 
     if a.limit is not None and a.limit < 0:
         print(f"error: --limit: {a.limit}; allowed: >= 0", file=sys.stderr)
         return 2
+    only = {}
+    for item in a.only:
+        axis, eq, values = item.partition("=")
+        if not eq or not axis or not values:
+            print(f"error: --only: {item!r}; allowed: AXIS=V1,V2,... (an axis of the sweep, or case)", file=sys.stderr)
+            return 2
+        only.setdefault(axis, []).extend(v for v in values.split(",") if v)
     try:
         spec = json.loads(Path(a.sweep).read_text())
         jobs = validate(spec)
         table = a.table or spec.get("table")
         todo = pending(jobs, read_table(_resolve(table)), a.retry_failed) if table else jobs
+        todo = select(todo, spec, only)
     except OSError as exc:
         print(f"error: sweep file {a.sweep}: {exc.strerror}", file=sys.stderr)
         return 2
@@ -83,14 +95,17 @@ def main(argv=None):
         return 2
     if a.dry_run:
         names = {j["name"] for j in todo}
+        left = {j["name"] for j in (pending(jobs, read_table(_resolve(table)), a.retry_failed) if table else jobs)}
         for j in jobs:
-            print(j["name"], "pending" if j["name"] in names else "in table", j["variables"])
+            state = "pending" if j["name"] in names else "not selected" if j["name"] in left else "in table"
+            print(j["name"], state, j["variables"])
         return 0
     if table:
-        print(f"results table {table}: {len(jobs) - len(todo)} of {len(jobs)} runs recorded, "
+        left = len(pending(jobs, read_table(_resolve(table)), a.retry_failed))
+        print(f"results table {table}: {len(jobs) - left} of {len(jobs)} runs recorded, "
               f"{len(todo) if a.limit is None else min(len(todo), a.limit)} to run now")
     rows, agg = run_sweep(spec, a.workers, a.scheduler, progress=not a.no_progress, table=table,
-                          retry_failed=a.retry_failed, limit=a.limit)
+                          retry_failed=a.retry_failed, limit=a.limit, only=only)
     print(f"{'v_im':>6} {'case':>10} {'runs':>4} {'Theta_fr':>15} {'DTheta_fr':>9} {'f_C,id':>7} {'f_C,op':>7} "
           f"{'dU/U0':>15} {'D_f':>5}")
     for r in agg:

@@ -87,6 +87,40 @@ def pending(jobs: list[dict], table: dict, retry_failed: bool = False) -> list[d
     return todo
 
 
+def select(jobs: list[dict], spec: dict, only: dict | None) -> list[dict]:
+    """The jobs whose variables take one of the listed values on every axis of ``only``
+    ({axis or "case": [value, ...]}, e.g. from ``--only case=kp1,kp10 --only vim=0.2``):
+    a part of a study run first, without a second sweep file.  An axis the sweep does not
+    have, or a value its grid does not list, is an error (a typo would select nothing)."""
+    from .runner import _same_value
+
+    if not only:
+        return jobs
+    for axis, values in only.items():
+        if axis == "case":
+            listed = list(spec["cases"])
+        elif axis in spec["grid"]:
+            listed = spec["grid"][axis]
+        else:
+            raise ValueError(f"--only: {axis!r} is not an axis of the sweep; allowed: case, "
+                             + ", ".join(sorted(spec["grid"])))
+        bad = [v for v in values if not any(_same_value(v, x) for x in listed)]
+        if bad:
+            raise ValueError(f"--only: {axis} = {bad[0]} is not in the sweep; allowed: "
+                             + ", ".join(str(x) for x in listed))
+
+    def keep(job):
+        for axis, values in only.items():
+            v = job["case"] if axis == "case" else job["variables"].get(axis)
+            if v is None:          # an axis dropped for this case (uncharged_axes): not selected
+                return False
+            if not any(_same_value(v, x) for x in values):
+                return False
+        return True
+
+    return [j for j in jobs if keep(j)]
+
+
 def run_one(deck: str, out: str, job: dict) -> dict:
     """Run one job unless finished; return its row of results (used locally and on Dask):
     the job's variables, the statistics of :class:`ImpactStats`, cost, and under the key
@@ -228,7 +262,8 @@ def _resolve(path) -> Path:
 
 
 def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progress: bool = True,
-              table: str | None = None, retry_failed: bool = False, limit: int | None = None):
+              table: str | None = None, retry_failed: bool = False, limit: int | None = None,
+              only: dict | None = None):
     """Run (or finish) a sweep; return (rows, aggregate).
 
     With a results table (``table`` argument or the sweep file's ``"table"`` key, a CSV path
@@ -236,7 +271,7 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
     written to it at once (atomically) and its exact N_agg(t) series to the ``"series"``
     folder; runs found in the table are skipped, so a study resumes across sessions from
     what is committed even when the run folders are gone.  ``limit``: run at most this
-    many of the pending runs."""
+    many of the pending runs; ``only``: run only the jobs :func:`select` keeps."""
     from tqdm import tqdm
 
     jobs = validate(spec)
@@ -247,7 +282,7 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
     series_dir = _resolve(spec["series"]) if spec.get("series") else None
     forces_dir = _resolve(spec["forces"]) if spec.get("forces") else None
     done = read_table(_resolve(table)) if table else {}
-    todo = pending(jobs, done, retry_failed) if table else jobs
+    todo = select(pending(jobs, done, retry_failed) if table else jobs, spec, only)
     if limit is not None:
         todo = todo[:max(0, limit)]
     rows = {}

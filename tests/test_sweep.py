@@ -171,3 +171,22 @@ def test_a_study_resumes_from_its_committed_table(tmp_path):
     assert "## The study at the paper's settings (2 runs)" in text
     theta = {name: float(r["theta_fr"]) for name, r in table.items()}
     assert f"| 0.2 | {theta['neutral__vim0.2']:.2f} (1) |" in text and (tmp_path / "study" / "fig7a_theta_fr.png").exists()
+
+
+def test_only_selects_a_part_of_a_study_and_refuses_typos():
+    """``--only``: the paper study's κp = 1/10 runs of realizations 2–3 at v_im >= 0.15 m/s are
+    2 cases x 2 seeds x 4 velocities x 3 impact points; neutral runs (no charge_seed axis) are
+    not selected by a charge_seed filter; an unknown axis or value is one error."""
+    full = json.loads((sweep.ROOT / "inputs" / "sweeps" / "paper_study.json").read_text())
+    jobs = sweep.expand(full)
+    part = sweep.select(jobs, full, {"case": ["kp1", "kp10"], "charge_seed": ["2", "3"],
+                                     "vim": ["0.15", "0.2", "0.3", "0.5"]})
+    assert len(part) == 2 * 2 * 4 * 3
+    assert {j["case"] for j in part} == {"kp1", "kp10"} and {j["variables"]["charge_seed"] for j in part} == {2, 3}
+    assert [j["name"] for j in part] == [j["name"] for j in jobs if j in part]   # the study's order kept
+    assert sweep.select(jobs, full, {"charge_seed": ["1"], "case": ["neutral"]}) == []
+    assert sweep.select(jobs, full, {}) == jobs
+    with pytest.raises(ValueError, match="--only: vim = 0.25 is not in the sweep; allowed: 0.08, 0.1"):
+        sweep.select(jobs, full, {"vim": ["0.25"]})
+    with pytest.raises(ValueError, match="--only: 'rott' is not an axis of the sweep; allowed: case, charge_seed"):
+        sweep.select(jobs, full, {"rott": ["1"]})
