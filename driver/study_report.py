@@ -132,6 +132,7 @@ def study_tables(rows, out: Path) -> list[str]:
             late5 += int(at(5e-3) != n[-1])
             d1, d5 = max(d1, abs(n[-1] - at(8.5e-4))), max(d5, abs(n[-1] - at(5e-3)))
         lines.append(f"| {_label(c)} | {len(sel)} | {late1} | {late5} | {d1:.0f} | {d5:.0f} |")
+    lines += realization_tables(rows, cases, vims)
     lines += ["", "### Contacts, energy, structure", "",
               "| v_im | case | f_C,id | f_C,op | ΔU/U0 | D_f (runs with a fit) | largest fragment |",
               "|---|---|---|---|---|---|---|"]
@@ -155,6 +156,51 @@ def study_tables(rows, out: Path) -> list[str]:
     lines.append(f"| all | {len(rows)} | total {vals(rows, 'wall_time_s').sum() / 3600:.2f} core-h | | | |")
     paths = plot(agg, out)
     lines += ["", "Figures: " + ", ".join(f"`{p.name}`" for p in paths), ""]
+    return lines
+
+
+def realization_tables(rows, cases, vims) -> list[str]:
+    """Θ_fr(85 ms) per charge realization (mean over the impact points) next to the spread over
+    impact points, and the paired differences between polarizabilities: κ_p = 1 and κ_p = 4/10
+    runs of one (charge realization, impact point) share the charges and the impact, so their
+    difference carries only what polarization changes (and the chaos after the impact)."""
+    charged = [c for c in cases if c != "neutral"]
+    seeds = sorted({int(float(r["charge_seed"])) for r in rows if r["case"] in charged and r.get("charge_seed")})
+    if not charged or not seeds:
+        return []
+    lines = ["", "### Charge realizations: Θ_fr(85 ms) per realization, and paired differences", "",
+             "Per realization: mean over its impact points (in brackets their number). Spread: standard deviation "
+             "of the realization means (between) and the pooled standard deviation over impact points within a "
+             "realization (within). Paired: Θ_fr,κp − Θ_fr,κp=1 over the (realization, impact point) pairs both "
+             "cases hold, ± standard error (in brackets the number of pairs), `*` beyond twice it.", "",
+             "| v_im | case | " + " | ".join(f"realization {k}" for k in seeds) + " | SD between | SD within | "
+             "paired Θ − Θ(κp = 1) |", "|---|---|" + "---|" * (len(seeds) + 3)]
+
+    def key(r):
+        return int(float(r["charge_seed"])), int(float(r["rot"]))
+
+    for v in vims:
+        base = {key(r): float(r["theta_fr"]) for r in rows if float(r["vim"]) == v and r["case"] == "kp1"}
+        for c in charged:
+            sel = [r for r in rows if float(r["vim"]) == v and r["case"] == c]
+            if not sel:
+                continue
+            groups = {k: vals([r for r in sel if int(float(r["charge_seed"])) == k], "theta_fr") for k in seeds}
+            cells = [f"{g.mean():.2f} ({g.size})" if g.size else "–" for g in groups.values()]
+            means = np.array([g.mean() for g in groups.values() if g.size])
+            between = f"{means.std(ddof=1):.2f}" if means.size > 1 else "–"
+            dof = sum(g.size - 1 for g in groups.values() if g.size > 1)
+            within = (f"{np.sqrt(sum(((g - g.mean()) ** 2).sum() for g in groups.values() if g.size > 1) / dof):.2f}"
+                      if dof else "–")
+            paired = "–"
+            if c != "kp1":
+                d = np.array([float(r["theta_fr"]) - base[key(r)] for r in sel if key(r) in base])
+                if d.size > 1:
+                    se = d.std(ddof=1) / np.sqrt(d.size)
+                    paired = f"{d.mean():+.2f} ± {se:.2f} ({d.size})" + ("*" if abs(d.mean()) > 2 * se else "")
+                elif d.size:
+                    paired = f"{d.mean():+.2f} (1)"
+            lines.append(f"| {v:g} | {_label(c)} | " + " | ".join(cells) + f" | {between} | {within} | {paired} |")
     return lines
 
 
