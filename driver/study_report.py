@@ -171,10 +171,12 @@ def realization_tables(rows, cases, vims) -> list[str]:
     lines = ["", "### Charge realizations: Θ_fr(85 ms) per realization, and paired differences", "",
              "Per realization: mean over its impact points (in brackets their number). Spread: standard deviation "
              "of the realization means (between) and the pooled standard deviation over impact points within a "
-             "realization (within). Paired: Θ_fr,κp − Θ_fr,κp=1 over the (realization, impact point) pairs both "
+             "realization (within). By realization: the mean of the realization means ± their standard error, "
+             "the error bar that treats the charge realization, not the run, as the unit (wider than the "
+             "per-run standard error when realizations differ more than impact points). Paired: Θ_fr,κp − Θ_fr,κp=1 over the (realization, impact point) pairs both "
              "cases hold, ± standard error (in brackets the number of pairs), `*` beyond twice it.", "",
              "| v_im | case | " + " | ".join(f"realization {k}" for k in seeds) + " | SD between | SD within | "
-             "paired Θ − Θ(κp = 1) |", "|---|---|" + "---|" * (len(seeds) + 3)]
+             "by realization | paired Θ − Θ(κp = 1) |", "|---|---|" + "---|" * (len(seeds) + 4)]
 
     def key(r):
         return int(float(r["charge_seed"])), int(float(r["rot"]))
@@ -189,6 +191,7 @@ def realization_tables(rows, cases, vims) -> list[str]:
             cells = [f"{g.mean():.2f} ({g.size})" if g.size else "–" for g in groups.values()]
             means = np.array([g.mean() for g in groups.values() if g.size])
             between = f"{means.std(ddof=1):.2f}" if means.size > 1 else "–"
+            by_real = fmt(means.mean(), means.std(ddof=1) / np.sqrt(means.size) if means.size > 1 else np.nan)
             dof = sum(g.size - 1 for g in groups.values() if g.size > 1)
             within = (f"{np.sqrt(sum(((g - g.mean()) ** 2).sum() for g in groups.values() if g.size > 1) / dof):.2f}"
                       if dof else "–")
@@ -200,7 +203,7 @@ def realization_tables(rows, cases, vims) -> list[str]:
                     paired = f"{d.mean():+.2f} ± {se:.2f} ({d.size})" + ("*" if abs(d.mean()) > 2 * se else "")
                 elif d.size:
                     paired = f"{d.mean():+.2f} (1)"
-            lines.append(f"| {v:g} | {_label(c)} | " + " | ".join(cells) + f" | {between} | {within} | {paired} |")
+            lines.append(f"| {v:g} | {_label(c)} | " + " | ".join(cells) + f" | {between} | {within} | {by_real} | {paired} |")
     return lines
 
 
