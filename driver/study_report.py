@@ -257,6 +257,7 @@ def multipole_tables(main_rows, mp_rows, out: Path) -> list[str]:
     lines = ["## Truncated multipoles: κ_p = 10, charge realization 1, impact points 0–2", "",
              "| v_im | model | runs | Θ_fr | f_C,id | f_C,op | N_agg(0.85 ms) | N_agg(5 ms) | N_agg(85 ms) | "
              "wall time [s] | BEM solves |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    figures = []
     for v in vims:
         for label, case, rows in models:
             sel = [r for r in rows if r["case"] == case and float(r["vim"]) == v
@@ -277,7 +278,9 @@ def multipole_tables(main_rows, mp_rows, out: Path) -> list[str]:
         p = nagg_figure(out, names, f"$\\kappa_p$ = 10 models, $v_{{im}}$ = {v:g} m/s, impact point 0",
                         out / f"multipoles_nagg_v{v:g}.png")
         if p:
-            lines.append(f"\nFigure: `{p.name}`")
+            figures.append(f"`{p.name}`")
+    if figures:   # after the table: a line between its rows would end it
+        lines.append("\nN_agg(t) per model: " + ", ".join(figures))
     p = models_figure(models, vims, out / "multipoles_quantities.png")
     if p:
         lines.append(f"\nFigure: `{p.name}` (Θ_fr, f_C,id, f_C,op per model, ± standard error over the impact points)")
