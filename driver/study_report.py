@@ -13,7 +13,9 @@ rule against the fixed 40-step rule, ``adapt_check.json``), the N_agg(t) series 
 skipped, so it runs on a study in progress (each table says how many runs it holds).
 
 ± is the standard error of the mean over the runs of a cell (impact points × charge
-realizations); a difference is "resolved" when it exceeds twice its combined standard error.
+realizations); a difference is "resolved" when it exceeds twice its combined standard error, a
+paired difference (runs sharing charges and impact point) when it exceeds the 95 % Student-t
+interval of its pairs.
 """
 from __future__ import annotations
 
@@ -63,6 +65,14 @@ def mean_se(rows, key):
     if not x.size:
         return np.nan, np.nan
     return float(x.mean()), float(x.std(ddof=1) / np.sqrt(x.size)) if x.size > 1 else np.nan
+
+
+def t95(dof: int) -> float:
+    """Two-sided 95 % quantile of Student's t: a paired mean of n runs is resolved when it exceeds
+    t95(n − 1) standard errors (4.30 for 3 pairs, 2.31 for 9)."""
+    from scipy.stats import t
+
+    return float(t.ppf(0.975, dof))
 
 
 def _label(case: str) -> str:
@@ -174,7 +184,8 @@ def realization_tables(rows, cases, vims) -> list[str]:
              "realization (within). By realization: the mean of the realization means ± their standard error, "
              "the error bar that treats the charge realization, not the run, as the unit (wider than the "
              "per-run standard error when realizations differ more than impact points). Paired: Θ_fr,κp − Θ_fr,κp=1 over the (realization, impact point) pairs both "
-             "cases hold, ± standard error (in brackets the number of pairs), `*` beyond twice it.", "",
+             "cases hold, ± standard error (in brackets the number of pairs), `*` beyond the 95 % Student-t "
+             "interval (t95(n − 1) standard errors: 4.30 for 3 pairs, 2.31 for 9).", "",
              "| v_im | case | " + " | ".join(f"realization {k}" for k in seeds) + " | SD between | SD within | "
              "by realization | paired Θ − Θ(κp = 1) |", "|---|---|" + "---|" * (len(seeds) + 4)]
 
@@ -200,7 +211,7 @@ def realization_tables(rows, cases, vims) -> list[str]:
                 d = np.array([float(r["theta_fr"]) - base[key(r)] for r in sel if key(r) in base])
                 if d.size > 1:
                     se = d.std(ddof=1) / np.sqrt(d.size)
-                    paired = f"{d.mean():+.2f} ± {se:.2f} ({d.size})" + ("*" if abs(d.mean()) > 2 * se else "")
+                    paired = f"{d.mean():+.2f} ± {se:.2f} ({d.size})" + ("*" if abs(d.mean()) > t95(d.size - 1) * se else "")
                 elif d.size:
                     paired = f"{d.mean():+.2f} (1)"
             lines.append(f"| {v:g} | {_label(c)} | " + " | ".join(cells) + f" | {between} | {within} | {by_real} | {paired} |")
@@ -246,25 +257,51 @@ def nagg_figure(out: Path, names: dict[str, str], title: str, path: Path, paper_
     return path
 
 
+def _seed(r) -> int:
+    return int(float(r.get("charge_seed") or 1))
+
+
+def model_runs(mp_rows, rows, case, v):
+    """A model's runs at v_im = v, on the charge realizations the truncated models were run
+    with (the full model and the point charges come from the study and hold more)."""
+    seeds = {_seed(r) for r in mp_rows if float(r["vim"]) == v}
+    return [r for r in rows if r["case"] == case and float(r["vim"]) == v and _seed(r) in seeds]
+
+
 def multipole_tables(main_rows, mp_rows, out: Path) -> list[str]:
     """κ_p = 10 with the polarization truncated at L = 1, 2, 5 against the full L = 13 (the study's
-    kp10 runs) and the point-charge model (the study's kp1 runs: κ_p = κ_0, same charges)."""
+    kp10 runs) and the point-charge model (the study's kp1 runs: κ_p = κ_0, same charges), on
+    the same charge realizations and impact points; paired: the difference to the full model on
+    each (realization, impact point) both hold."""
     point = [r for r in mp_rows if r["case"] == "point"]      # kappa_p = kappa_0 = 1, the same charges
     models = [("point charges (κp = κ0)", "point" if point else "kp1", mp_rows if point else main_rows),
               ("L = 1 (dipoles)", "L1", mp_rows),
               ("L = 2", "L2", mp_rows), ("L = 5", "L5", mp_rows), ("L = 13 (full)", "kp10", main_rows)]
+    if point:   # realizations the multipole sweep has no point-charge runs for: the study's κp = 1 runs
+        models[0] = (models[0][0], "point", mp_rows + [dict(r, case="point") for r in main_rows if r["case"] == "kp1"
+                                                         and _seed(r) not in {_seed(q) for q in point}])
     vims = sorted({float(r["vim"]) for r in mp_rows})
-    lines = ["## Truncated multipoles: κ_p = 10, charge realization 1, impact points 0–2", "",
-             "| v_im | model | runs | Θ_fr | f_C,id | f_C,op | N_agg(0.85 ms) | N_agg(5 ms) | N_agg(85 ms) | "
-             "wall time [s] | BEM solves |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    seeds = sorted({_seed(r) for r in mp_rows})
+    lines = [f"## Truncated multipoles: κ_p = 10, charge realization(s) {', '.join(map(str, seeds))}, "
+             "impact points 0–2", "",
+             "Paired: Θ_fr − Θ_fr(full) over the (realization, impact point) pairs, ± standard error, `*` beyond "
+             "the 95 % Student-t interval (4.30 standard errors for 3 pairs, 2.57 for 6).", "",
+             "| v_im | model | runs | Θ_fr | paired Θ − Θ(full) | f_C,id | f_C,op | N_agg(0.85 ms) | N_agg(5 ms) | "
+             "N_agg(85 ms) | wall time [s] | BEM solves |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     figures = []
     for v in vims:
+        full = {(_seed(r), r["rot"]): float(r["theta_fr"]) for r in model_runs(mp_rows, main_rows, "kp10", v)}
         for label, case, rows in models:
-            sel = [r for r in rows if r["case"] == case and float(r["vim"]) == v
-                   and str(r.get("charge_seed", "1")) in ("1", "1.0")]
+            sel = model_runs(mp_rows, rows, case, v)
             if not sel:
                 continue
-            lines.append(f"| {v:g} | {label} | {len(sel)} | {fmt(*mean_se(sel, 'theta_fr'))} | "
+            d = np.array([float(r["theta_fr"]) - full[(_seed(r), r["rot"])] for r in sel
+                          if (_seed(r), r["rot"]) in full])
+            paired = "–"
+            if case != "kp10" and d.size > 1:
+                se = d.std(ddof=1) / np.sqrt(d.size)
+                paired = f"{d.mean():+.2f} ± {se:.2f} ({d.size})" + ("*" if abs(d.mean()) > t95(d.size - 1) * se else "")
+            lines.append(f"| {v:g} | {label} | {len(sel)} | {fmt(*mean_se(sel, 'theta_fr'))} | {paired} | "
                          f"{fmt(*mean_se(sel, 'f_C_id'))} | {fmt(*mean_se(sel, 'f_C_op'))} | "
                          f"{fmt(*mean_se(sel, 'n_agg_t850us'), 1)} | {fmt(*mean_se(sel, 'n_agg_t5000us'), 1)} | "
                          f"{fmt(*mean_se(sel, 'n_agg_t85000us'), 1)} | {vals(sel, 'wall_time_s').mean():.0f} | "
@@ -272,7 +309,7 @@ def multipole_tables(main_rows, mp_rows, out: Path) -> list[str]:
         names = {}
         for label, case, rows in models:
             name = next((r["name"] for r in rows if r["case"] == case and float(r["vim"]) == v
-                         and str(r.get("rot")) in ("0", "0.0") and str(r.get("charge_seed", "1")) in ("1", "1.0")), None)
+                         and str(r.get("rot")) in ("0", "0.0") and _seed(r) == 1), None)
             if name:
                 names[label] = name
         p = nagg_figure(out, names, f"$\\kappa_p$ = 10 models, $v_{{im}}$ = {v:g} m/s, impact point 0",
@@ -280,15 +317,15 @@ def multipole_tables(main_rows, mp_rows, out: Path) -> list[str]:
         if p:
             figures.append(f"`{p.name}`")
     if figures:   # after the table: a line between its rows would end it
-        lines.append("\nN_agg(t) per model: " + ", ".join(figures))
-    p = models_figure(models, vims, out / "multipoles_quantities.png")
+        lines.append("\nN_agg(t) per model (realization 1): " + ", ".join(figures))
+    p = models_figure(models, vims, mp_rows, out / "multipoles_quantities.png")
     if p:
-        lines.append(f"\nFigure: `{p.name}` (Θ_fr, f_C,id, f_C,op per model, ± standard error over the impact points)")
+        lines.append(f"\nFigure: `{p.name}` (Θ_fr, f_C,id, f_C,op per model, ± standard error over the runs)")
     lines.append("")
     return lines
 
 
-def models_figure(models, vims, path: Path) -> Path | None:
+def models_figure(models, vims, mp_rows, path: Path) -> Path | None:
     """Θ_fr, f_C,id and f_C,op of each polarization model, one panel per quantity, one line per v_im."""
     import matplotlib
 
@@ -301,9 +338,7 @@ def models_figure(models, vims, path: Path) -> Path | None:
         for ax, key, ylabel in zip(axes, ("theta_fr", "f_C_id", "f_C_op"), (r"$\Theta_{fr}$", r"$f_{C,id}$", r"$f_{C,op}$")):
             xs, ms, es = [], [], []
             for k, (label, case, rows) in enumerate(models):
-                sel = [r for r in rows if r["case"] == case and float(r["vim"]) == v
-                       and str(r.get("charge_seed", "1")) in ("1", "1.0")]
-                m, e = mean_se(sel, key)
+                m, e = mean_se(model_runs(mp_rows, rows, case, v), key)
                 if np.isfinite(m):
                     xs.append(k), ms.append(m), es.append(e if np.isfinite(e) else 0.0)
             if xs:
@@ -415,7 +450,7 @@ def main(argv=None):
                          paper_axis=True)
         if p6:
             lines += [f"Figure: `{p6.name}`", ""]
-    mp = ok_rows(out / "multipoles.csv")
+    mp = ok_rows(out / "multipoles.csv") + ok_rows(out / "multipoles_r2.csv")
     if mp:
         lines += multipole_tables(main_rows, mp, out)
     lines += rest_tables(ok_rows(out / "multipoles_rest.csv"), out)
