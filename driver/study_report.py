@@ -285,7 +285,7 @@ def multipole_tables(main_rows, mp_rows, out: Path) -> list[str]:
     lines = [f"## Truncated multipoles: κ_p = 10, charge realization(s) {', '.join(map(str, seeds))}, "
              "impact points 0–2", "",
              "Paired: Θ_fr − Θ_fr(full) over the (realization, impact point) pairs, ± standard error, `*` beyond "
-             "the 95 % Student-t interval (4.30 standard errors for 3 pairs, 2.57 for 6).", "",
+             "the 95 % Student-t interval (4.30 standard errors for 3 pairs, 2.31 for 9).", "",
              "| v_im | model | runs | Θ_fr | paired Θ − Θ(full) | f_C,id | f_C,op | N_agg(0.85 ms) | N_agg(5 ms) | "
              "N_agg(85 ms) | wall time [s] | BEM solves |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     figures = []
@@ -450,7 +450,7 @@ def main(argv=None):
                          paper_axis=True)
         if p6:
             lines += [f"Figure: `{p6.name}`", ""]
-    mp = ok_rows(out / "multipoles.csv") + ok_rows(out / "multipoles_r2.csv")
+    mp = ok_rows(out / "multipoles.csv") + ok_rows(out / "multipoles_r23.csv")
     if mp:
         lines += multipole_tables(main_rows, mp, out)
     lines += rest_tables(ok_rows(out / "multipoles_rest.csv"), out)
