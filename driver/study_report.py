@@ -169,13 +169,32 @@ def study_tables(rows, out: Path) -> list[str]:
     return lines
 
 
+def _seed(r) -> int:
+    return int(float(r.get("charge_seed") or 1))
+
+
+def _pair(r) -> tuple[int, int]:
+    """(charge realization, impact point): runs with the same pair share charges and impact."""
+    return _seed(r), int(float(r["rot"]))
+
+
+def paired_cell(sel, base: dict) -> str:
+    """Θ_fr − base Θ_fr over the runs of ``sel`` whose pair ``base`` ({pair: Θ_fr}) holds:
+    mean ± standard error (pairs), `*` beyond the 95 % Student-t interval; '–' for none."""
+    d = np.array([float(r["theta_fr"]) - base[_pair(r)] for r in sel if _pair(r) in base])
+    if d.size < 2:
+        return f"{d.mean():+.2f} (1)" if d.size else "–"
+    se = d.std(ddof=1) / np.sqrt(d.size)
+    return f"{d.mean():+.2f} ± {se:.2f} ({d.size})" + ("*" if abs(d.mean()) > t95(d.size - 1) * se else "")
+
+
 def realization_tables(rows, cases, vims) -> list[str]:
     """Θ_fr(85 ms) per charge realization (mean over the impact points) next to the spread over
     impact points, and the paired differences between polarizabilities: κ_p = 1 and κ_p = 4/10
     runs of one (charge realization, impact point) share the charges and the impact, so their
     difference carries only what polarization changes (and the chaos after the impact)."""
     charged = [c for c in cases if c != "neutral"]
-    seeds = sorted({int(float(r["charge_seed"])) for r in rows if r["case"] in charged and r.get("charge_seed")})
+    seeds = sorted({_seed(r) for r in rows if r["case"] in charged})
     if not charged or not seeds:
         return []
     lines = ["", "### Charge realizations: Θ_fr(85 ms) per realization, and paired differences", "",
@@ -189,16 +208,13 @@ def realization_tables(rows, cases, vims) -> list[str]:
              "| v_im | case | " + " | ".join(f"realization {k}" for k in seeds) + " | SD between | SD within | "
              "by realization | paired Θ − Θ(κp = 1) |", "|---|---|" + "---|" * (len(seeds) + 4)]
 
-    def key(r):
-        return int(float(r["charge_seed"])), int(float(r["rot"]))
-
     for v in vims:
-        base = {key(r): float(r["theta_fr"]) for r in rows if float(r["vim"]) == v and r["case"] == "kp1"}
+        base = {_pair(r): float(r["theta_fr"]) for r in rows if float(r["vim"]) == v and r["case"] == "kp1"}
         for c in charged:
             sel = [r for r in rows if float(r["vim"]) == v and r["case"] == c]
             if not sel:
                 continue
-            groups = {k: vals([r for r in sel if int(float(r["charge_seed"])) == k], "theta_fr") for k in seeds}
+            groups = {k: vals([r for r in sel if _seed(r) == k], "theta_fr") for k in seeds}
             cells = [f"{g.mean():.2f} ({g.size})" if g.size else "–" for g in groups.values()]
             means = np.array([g.mean() for g in groups.values() if g.size])
             between = f"{means.std(ddof=1):.2f}" if means.size > 1 else "–"
@@ -206,14 +222,7 @@ def realization_tables(rows, cases, vims) -> list[str]:
             dof = sum(g.size - 1 for g in groups.values() if g.size > 1)
             within = (f"{np.sqrt(sum(((g - g.mean()) ** 2).sum() for g in groups.values() if g.size > 1) / dof):.2f}"
                       if dof else "–")
-            paired = "–"
-            if c != "kp1":
-                d = np.array([float(r["theta_fr"]) - base[key(r)] for r in sel if key(r) in base])
-                if d.size > 1:
-                    se = d.std(ddof=1) / np.sqrt(d.size)
-                    paired = f"{d.mean():+.2f} ± {se:.2f} ({d.size})" + ("*" if abs(d.mean()) > t95(d.size - 1) * se else "")
-                elif d.size:
-                    paired = f"{d.mean():+.2f} (1)"
+            paired = paired_cell(sel, base) if c != "kp1" else "–"
             lines.append(f"| {v:g} | {_label(c)} | " + " | ".join(cells) + f" | {between} | {within} | {by_real} | {paired} |")
     return lines
 
@@ -257,10 +266,6 @@ def nagg_figure(out: Path, names: dict[str, str], title: str, path: Path, paper_
     return path
 
 
-def _seed(r) -> int:
-    return int(float(r.get("charge_seed") or 1))
-
-
 def model_runs(mp_rows, rows, case, v):
     """A model's runs at v_im = v, on the charge realizations the truncated models were run
     with (the full model and the point charges come from the study and hold more)."""
@@ -290,17 +295,12 @@ def multipole_tables(main_rows, mp_rows, out: Path) -> list[str]:
              "N_agg(85 ms) | wall time [s] | BEM solves |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     figures = []
     for v in vims:
-        full = {(_seed(r), r["rot"]): float(r["theta_fr"]) for r in model_runs(mp_rows, main_rows, "kp10", v)}
+        full = {_pair(r): float(r["theta_fr"]) for r in model_runs(mp_rows, main_rows, "kp10", v)}
         for label, case, rows in models:
             sel = model_runs(mp_rows, rows, case, v)
             if not sel:
                 continue
-            d = np.array([float(r["theta_fr"]) - full[(_seed(r), r["rot"])] for r in sel
-                          if (_seed(r), r["rot"]) in full])
-            paired = "–"
-            if case != "kp10" and d.size > 1:
-                se = d.std(ddof=1) / np.sqrt(d.size)
-                paired = f"{d.mean():+.2f} ± {se:.2f} ({d.size})" + ("*" if abs(d.mean()) > t95(d.size - 1) * se else "")
+            paired = paired_cell(sel, full) if case != "kp10" else "–"
             lines.append(f"| {v:g} | {label} | {len(sel)} | {fmt(*mean_se(sel, 'theta_fr'))} | {paired} | "
                          f"{fmt(*mean_se(sel, 'f_C_id'))} | {fmt(*mean_se(sel, 'f_C_op'))} | "
                          f"{fmt(*mean_se(sel, 'n_agg_t850us'), 1)} | {fmt(*mean_se(sel, 'n_agg_t5000us'), 1)} | "

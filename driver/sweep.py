@@ -81,8 +81,8 @@ def main(argv=None):
         spec = json.loads(Path(a.sweep).read_text())
         jobs = validate(spec)
         table = a.table or spec.get("table")
-        todo = pending(jobs, read_table(_resolve(table)), a.retry_failed) if table else jobs
-        todo = select(todo, spec, only)
+        left = pending(jobs, read_table(_resolve(table)), a.retry_failed) if table else jobs
+        todo = select(left, spec, only)
     except OSError as exc:
         print(f"error: sweep file {a.sweep}: {exc.strerror}", file=sys.stderr)
         return 2
@@ -94,15 +94,13 @@ def main(argv=None):
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if a.dry_run:
-        names = {j["name"] for j in todo}
-        left = {j["name"] for j in (pending(jobs, read_table(_resolve(table)), a.retry_failed) if table else jobs)}
+        names, unselected = {j["name"] for j in todo}, {j["name"] for j in left}
         for j in jobs:
-            state = "pending" if j["name"] in names else "not selected" if j["name"] in left else "in table"
+            state = "pending" if j["name"] in names else "not selected" if j["name"] in unselected else "in table"
             print(j["name"], state, j["variables"])
         return 0
     if table:
-        left = len(pending(jobs, read_table(_resolve(table)), a.retry_failed))
-        print(f"results table {table}: {len(jobs) - left} of {len(jobs)} runs recorded, "
+        print(f"results table {table}: {len(jobs) - len(left)} of {len(jobs)} runs recorded, "
               f"{len(todo) if a.limit is None else min(len(todo), a.limit)} to run now")
     rows, agg = run_sweep(spec, a.workers, a.scheduler, progress=not a.no_progress, table=table,
                           retry_failed=a.retry_failed, limit=a.limit, only=only)
