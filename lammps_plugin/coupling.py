@@ -210,6 +210,11 @@ class BEMSettings:
     adapt: float = 0.0           # adaptive rule (update_rule.py): re-solve only when the pair
                                  # motion measure reaches this; 0 = at every callback
 
+    #: attribute -> deck variable
+    DECK_NAMES = {"kappa_p": "kappa_p", "kappa_0": "kappa_0", "n_patches": "npatch", "tol": "gmres_tol",
+                  "every": "bem_every", "sigma0": "sigma0", "charge_seed": "charge_seed", "rp": "rp",
+                  "adapt": "bem_adapt", "dbl": "dbl"}
+
     @classmethod
     def from_lammps(cls, lmp):
         def var(name, default):
@@ -219,26 +224,19 @@ class BEMSettings:
             return default if v is None else float(v)
 
         s = cls()
-        names = dict(kappa_p="kappa_p", kappa_0="kappa_0", n_patches="npatch", tol="gmres_tol",
-                     every="bem_every", sigma0="sigma0", charge_seed="charge_seed", rp="rp",
-                     adapt="bem_adapt", dbl="dbl")
-        for attr, name in names.items():
+        for attr, name in cls.DECK_NAMES.items():
             val = var(name, getattr(s, attr))
             setattr(s, attr, int(round(val)) if attr in ("n_patches", "every", "charge_seed") else val)
         s.validate()
         return s
 
     def validate(self):
-        checks = [("kappa_p", self.kappa_p > 0, "> 0"), ("kappa_0", self.kappa_0 > 0, "> 0"),
-                  ("npatch", self.n_patches >= 2, ">= 2"), ("gmres_tol", 0 < self.tol < 1, "in (0, 1)"),
-                  ("bem_every", self.every >= 1, ">= 1"), ("sigma0", self.sigma0 >= 0, ">= 0 C/m^2"),
-                  ("charge_seed", self.charge_seed >= 0, ">= 0"),
-                  ("rp", self.rp > 0, "> 0 m"), ("dbl", self.dbl >= 0, ">= 0 m"), ("bem_adapt", 0 <= self.adapt <= 0.1, "in [0, 0.1]")]
-        for name, ok, allowed in checks:
-            value = getattr(self, {"npatch": "n_patches", "gmres_tol": "tol", "bem_every": "every",
-                                   "bem_adapt": "adapt"}.get(name, name))
-            if not ok or not math.isfinite(value):
-                raise ValueError(f"{name}: value {value!r} is out of range; allowed: {allowed}")
+        """The deck's ranges (:mod:`lammps_plugin.deck_ranges`), the one table the runner and the
+        sweeps use too."""
+        from .deck_ranges import check
+
+        for attr, name in self.DECK_NAMES.items():
+            check(name, getattr(self, attr))
 
 
 @dataclass

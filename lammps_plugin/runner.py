@@ -31,61 +31,11 @@ MAX_DT_FRACTION = 0.02
 #: materials variables that the calibrated damping depends on
 MATERIAL_VARS = ("rp", "dbl", "rho", "E", "nu", "e_rest", "gamma")
 
-#: allowed ranges of well-known deck variables: name -> (test, description)
-RANGES = {
-    "rp": (lambda x: x > 0, "> 0 m"),
-    "dbl": (lambda x: x >= 0, ">= 0 m"),
-    "rho": (lambda x: x > 0, "> 0 kg/m^3"),
-    "E": (lambda x: x > 0, "> 0 Pa"),
-    "nu": (lambda x: -1 < x < 0.5, "in (-1, 0.5)"),
-    "e_rest": (lambda x: 0 < x <= 1, "in (0, 1] (1 = no normal damping)"),
-    "muF": (lambda x: x >= 0, ">= 0"),
-    "gamma": (lambda x: x >= 0, ">= 0 J/m^2"),
-    "dtC": (lambda x: x > 0, "> 0 s"),
-    "theta_crit": (lambda x: x >= 0, ">= 0 rad"),
-    "vim": (lambda x: x > 0, "> 0 m/s"),
-    "vrel": (lambda x: x > 0, "> 0 m/s"),
-    "rot": (lambda x: x in (0, 1, 2), "0, 1 or 2"),
-    "charged": (lambda x: x in (0, 1), "0 or 1"),
-    "kappa_p": (lambda x: x > 0, "> 0"),
-    "kappa_0": (lambda x: x > 0, "> 0"),
-    "npatch": (lambda x: x == int(x) and x >= 8 and 2 * round(math.sqrt(x / 2)) ** 2 == x,
-               "2 (L+1)^2 with L >= 1 (the spectral grid): 8, 18, 32, 50, 72, 98, ..., 392, ..."),
-    "gmres_tol": (lambda x: 0 < x < 1, "in (0, 1)"),
-    "bem_every": (lambda x: x >= 1 and x == int(x), "an integer >= 1"),
-    "bem_adapt": (lambda x: 0 <= x <= 0.1, "in [0, 0.1]"),
-    "sigma0": (lambda x: x >= 0, ">= 0 C/m^2"),
-    "charge_seed": (lambda x: x >= 0 and x == int(x), "an integer >= 0"),
-    "tmax": (lambda x: x > 0, "> 0 s"),
-    "np": (lambda x: x >= 1 and x == int(x), "an integer >= 1"),
-    "seed": (lambda x: x >= 1 and x == int(x), "an integer >= 1"),
-    "eta_pp": (lambda x: x >= 0, ">= 0 kg/s"),
-    "eta_pw": (lambda x: x >= 0, ">= 0 kg/s"),
-    "dump_every": (lambda x: x >= 1 and x == int(x), "an integer >= 1 (steps)"),
-    "thermo_every": (lambda x: x >= 1 and x == int(x), "an integer >= 1 (steps)"),
-    "gap0": (lambda x: x >= 0, ">= 0 m"),
-    "settle_window": (lambda x: x == -1 or x >= 0, "-1 (auto) or >= 0 s"),
-    "d0": (lambda x: x > 0, "> 0 m"),
-    "v0": (lambda x: x >= 0, ">= 0 m/s"),
-    "sigma1": (lambda x: True, "a finite number [C/m^2]"),
-    "sigma2": (lambda x: True, "a finite number [C/m^2]"),
-    "ncoll": (lambda x: x > 0, "> 0 collision times"),
-    "phi0": (lambda x: 0 < x < 0.64, "in (0, 0.64) (a random packing's solid fraction)"),
-    "gload": (lambda x: x >= 0, ">= 0 g"),
-    "tpack": (lambda x: x >= 0, ">= 0 s"),
-    "trelax": (lambda x: x > 0, "> 0 s"),
-    "kestop": (lambda x: x > 0, "> 0 J"),
-}
-#: deck variables that take one of a few words
-CHOICES = {"target": ("pair", "wall"), "charges": ("deck", "eq23"), "radii": ("rp", "data", "auto"),
-           "contact": ("marshall", "lammps")}
+from .deck_ranges import CHOICES, RANGES, DeckError  # noqa: F401  (the one declared table)
+from .deck_ranges import check as check_value
 
 _VAR_RE = re.compile(r"^\s*variable\s+(\S+)\s+index\s+(.*?)\s*(#.*)?$")
 _INCLUDE_RE = re.compile(r"^\s*include\s+(\S+)")
-
-
-class DeckError(ValueError):
-    """Bad input to a deck: the message names the parameter and the allowed range."""
 
 
 def _substitute(s: str, values: dict[str, str]) -> str:
@@ -208,13 +158,8 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
     values.update(variables)
     values["inputs"] = str(inputs_dir)
     for name, raw in variables.items():
-        if name in RANGES:
-            test, allowed = RANGES[name]
-            x = _float_or_none(raw)
-            if x is None or not math.isfinite(x) or not test(x):
-                raise DeckError(f"{name}: value {raw!r} is out of range; allowed: {allowed}")
-        if name in CHOICES and name in accepted and raw not in CHOICES[name]:
-            raise DeckError(f"{name}: value {raw!r} is not allowed; allowed: {', '.join(CHOICES[name])}")
+        if name in RANGES or name in accepted:
+            check_value(name, raw)
 
     plugin = _resolve_contact(variables, values, accepted, verbose=progress)
     _resolve_radii(variables, values, accepted)

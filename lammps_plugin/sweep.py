@@ -211,8 +211,9 @@ def validate(spec: dict) -> list[dict]:
 
     Raises ValueError with one line naming the problem: a missing key, a deck that does not
     exist, a variable the deck does not accept (a typo), an axis of the grid with no values,
-    or a run's value out of its allowed range (:data:`lammps_plugin.runner.RANGES`)."""
-    from .runner import CONTACT_MODELS, RANGES, deck_variables
+    or a run's value out of its allowed range (:mod:`lammps_plugin.deck_ranges`)."""
+    from .deck_ranges import problem
+    from .runner import deck_variables
 
     if not isinstance(spec, dict):
         raise ValueError("sweep file: the top level must be an object with deck, out, cases, grid")
@@ -237,16 +238,9 @@ def validate(spec: dict) -> list[dict]:
             raise ValueError(f"sweep file: unknown variable(s) {unknown} for deck {deck.name} (run {j['name']}); "
                              f"it accepts: {', '.join(sorted(accepted))}")
         for name, raw in j["variables"].items():
-            if name == "contact" and raw not in CONTACT_MODELS:
-                raise ValueError(f"sweep file: contact = {raw!r} (run {j['name']}); allowed: marshall, lammps")
-            if name in RANGES:
-                test, allowed = RANGES[name]
-                try:
-                    ok = test(float(raw))
-                except (TypeError, ValueError):
-                    ok = False
-                if not ok:
-                    raise ValueError(f"sweep file: {name} = {raw!r} (run {j['name']}) is out of range; allowed: {allowed}")
+            msg = problem(name, raw)
+            if msg:
+                raise ValueError(f"sweep file: run {j['name']}: {msg}")
     return jobs
 
 

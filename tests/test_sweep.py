@@ -88,9 +88,9 @@ def test_aggregate_means_stds_and_delta_theta():
      "error: sweep file: deck inputs/nope.lmp does not exist"),
     ('{"deck": "inputs/impact.lmp", "out": "x" "cases"', "not valid JSON: Expecting ',' delimiter at line 1"),
     ('{"deck": "inputs/impact.lmp", "out": "x", "cases": {"n": {"contact": "hertz"}}, "grid": {"vim": [0.1]}}',
-     "error: sweep file: contact = 'hertz'"),
+     "error: sweep file: run n__vim0.1: contact: value 'hertz' is not allowed; allowed: marshall, lammps"),
     ('{"deck": "inputs/impact.lmp", "out": "x", "cases": {"n": {}}, "grid": {"vim": [-1]}}',
-     "error: sweep file: vim = -1 (run n__vim-1) is out of range; allowed: > 0 m/s"),
+     "error: sweep file: run n__vim-1: vim: value '-1' is out of range; allowed: > 0 m/s"),
 ])
 def test_bad_sweep_files_give_one_error_line(tmp_path, text, message):
     import subprocess
