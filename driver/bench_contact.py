@@ -15,6 +15,12 @@ deck's bem_every = 40 (the paper's dt_E = 40 dt_C).
 `--full` adds the whole-length runs (one each): neutral 0.085 s with settle_window 0 with both
 models, and kappa_p = 10 0.085 s (392 patches, bem_every 20, bem_adapt 3e-3) with the plugin
 (`--full-native` also with LAMMPS's jkr: ~7 min more).
+
+`--against OTHER.so` instead times two builds of the plugin, the current sources' and OTHER.so
+(an older build: the cache keeps every one under .venv/share/marshall_plugin/<hash>/), on the
+neutral impact, interleaved (current, other, current, ...): `--repeats` runs of the first
+`--tmax` seconds each, and with `--full` also `--repeats` whole 0.085 s runs (settle_window 0)
+each, where particles at rest on the wall decay toward denormal velocities late in the run.
 """
 from __future__ import annotations
 
@@ -54,7 +60,11 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--full", action="store_true")
     p.add_argument("--full-native", action="store_true")
+    p.add_argument("--against", type=Path, metavar="OTHER.so",
+                   help="time the current build of the plugin against this one instead")
     args = p.parse_args(argv)
+    if args.against:
+        return against(args)
     from lammps_plugin.runner import INPUTS_DIR, run_deck
 
     deck = INPUTS_DIR / "impact.lmp"
@@ -108,6 +118,60 @@ def main(argv=None):
                           f"{s.get('n_bem_updates', 0):7d} {s.get('bem_time_s', 0.0):17.1f}",
                           flush=True)
 
+
+# one run with a given build, in a process of its own: LAMMPS loads plugins RTLD_GLOBAL, so in one
+# process the first build loaded would also serve every later one's styles
+_ONE_RUN = """
+import json, re, sys
+from pathlib import Path
+from lammps_plugin import contact_plugin
+from lammps_plugin.runner import INPUTS_DIR, run_deck
+so, variables, out = Path(sys.argv[1]), json.loads(sys.argv[2]), Path(sys.argv[3])
+contact_plugin.plugin_path = lambda verbose=False: so
+r = run_deck(INPUTS_DIR / "impact.lmp", variables, out, progress=False)
+loop = sum(float(t) for t in re.findall(r"^Loop time of ([0-9.eE+-]+)", (out / "log.lammps").read_text(), re.M))
+print(json.dumps([1e6 * r.summary["wall_time_s"] / r.summary["steps"], 1e6 * loop / r.summary["steps"]]))
+"""
+
+
+def against(args):
+    """µs/step of the neutral impact with the current plugin build and with ``args.against``."""
+    import json
+    import subprocess
+    import sys
+
+    from lammps_plugin import contact_plugin
+
+    other = args.against.resolve()
+    if not other.is_file():
+        raise SystemExit(f"--against: no file {other}")
+    builds = {"current": contact_plugin.plugin_path(), "other": other}
+    base = {"vim": 0.25, "gap0": 1e-6, "settle_window": 0, "charged": 0, "contact": "marshall"}
+    cases = {f"first {args.tmax:g} s": {"tmax": args.tmax, "dump_every": 100000, "thermo_every": 100000}}
+    if args.full:
+        cases["whole 0.085 s"] = {"tmax": 0.085, "dump_every": 400000, "thermo_every": 400000}
+    per_step = {(c, b): [] for c in cases for b in builds}
+    with tempfile.TemporaryDirectory() as d:
+        for case, extra in cases.items():
+            warm = case == next(iter(cases))    # round 0 warms the caches (numba), discarded
+            for rep in range(args.repeats + warm):
+                for name, so in builds.items():
+                    out = Path(d) / f"{name}-{rep}-{len(per_step[case, name])}-{len(case)}"
+                    res = subprocess.run([sys.executable, "-c", _ONE_RUN, str(so), json.dumps({**base, **extra}),
+                                          str(out)], capture_output=True, text=True, check=True)
+                    if rep or not warm:
+                        per_step[case, name].append(json.loads(res.stdout.strip().splitlines()[-1]))
+    for name, so in builds.items():
+        print(f"{name:>8}: {so}")
+    print(f"neutral impact, seed 1, 0.25 m/s, contact marshall; median of {args.repeats}, interleaved, one "
+          "process per run; us/step of the whole run (wall) and of LAMMPS's loop (loop)")
+    print(f"{'case':>16} {'wall cur':>9} {'other':>7} {'loop cur':>9} {'other':>7} {'loop cur/other':>15}"
+          "   loop runs: current | other")
+    for case in cases:
+        (wc, lc), (wo, lo) = ([statistics.median(x[k] for x in per_step[case, b]) for k in (0, 1)] for b in builds)
+        runs = " ".join(f"{x[1]:.3f}" for x in per_step[case, "current"]) + " | " + \
+            " ".join(f"{x[1]:.3f}" for x in per_step[case, "other"])
+        print(f"{case:>16} {wc:9.2f} {wo:7.2f} {lc:9.3f} {lo:7.3f} {lc / lo:15.3f}   {runs}", flush=True)
 
 if __name__ == "__main__":
     main()

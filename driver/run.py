@@ -21,28 +21,66 @@ DEFAULT_DECK = _bootstrap.ROOT / "inputs" / "impact.lmp"
 DEFAULT_VARS = {"vim": "0.25", "rot": "0", "seed": "1", "charged": "1", "kappa_p": "1", "tmax": "0.01"}
 
 
+def split_vars(argv: list[str]) -> tuple[list[str], list[tuple[str, str]]]:
+    """Take every ``-var NAME VALUE`` (or ``--var``) out of ``argv`` before argparse sees it, so
+    that a VALUE that starts with a minus sign (``-var gap0 -2e-5``) is read as a value, as
+    LAMMPS's own command line does."""
+    rest, pairs, k = [], [], 0
+    while k < len(argv):
+        if argv[k] in ("-var", "--var"):
+            if len(argv) - k < 3:
+                raise SystemExit(_one_line(f"{argv[k]} needs NAME VALUE (e.g. -var vim 0.2)"))
+            pairs.append((argv[k + 1], argv[k + 2]))
+            k += 3
+        else:
+            rest.append(argv[k])
+            k += 1
+    return rest, pairs
+
+
+def _one_line(msg: str) -> int:
+    print(f"error: {msg}", file=sys.stderr)
+    return 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one error line (``error: ...``, exit 2) instead of usage + message."""
+
+    def error(self, message):
+        raise SystemExit(_one_line(f"{message} (see --help)"))
+
+
 def parse(argv):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = _Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("deck", nargs="?", help="LAMMPS input deck (default: inputs/impact.lmp)")
     p.add_argument("-var", "--var", nargs=2, action="append", metavar=("NAME", "VALUE"), default=[],
-                   help="set a deck variable, as LAMMPS's -var")
-    p.add_argument("--out", help="output folder (default: runs/<deck>-<time>)")
+                   help="set a deck variable, as LAMMPS's -var (a VALUE may start with a minus sign)")
+    p.add_argument("--out", help="output folder, new or empty (default: runs/<deck>-<time>); "
+                                 "a folder that holds anything is refused unless --resume")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--allow-large-dt", action="store_true",
                    help="allow a time step above 2%% of the collision time")
     p.add_argument("--list-vars", action="store_true", help="print the deck's variables and exit")
     p.add_argument("--checkpoint-every", type=int, default=10, metavar="CHUNKS",
                    help="write a restartable checkpoint every CHUNKS progress chunks (1 %% of the run "
-                        "each; 0 = never; default 10)")
+                        "each; 0 = only at Ctrl-C; default 10)")
     p.add_argument("--resume", action="store_true",
-                   help="continue the killed run in --out from its last checkpoint")
+                   help="continue the killed or interrupted run in --out from its last checkpoint")
     p.add_argument("--debug", action="store_true", help="show the traceback of a failed run")
-    return p.parse_args(argv)
+    rest, pairs = split_vars(list(argv))
+    args = p.parse_args(rest)
+    args.var = [list(x) for x in pairs]
+    if args.checkpoint_every < 0:
+        p.error(f"argument --checkpoint-every: {args.checkpoint_every}; allowed: >= 0")
+    return args
 
 
 def main(argv=None) -> int:
-    args = parse(argv if argv is not None else sys.argv[1:])
-    from lammps_plugin.runner import DeckError, deck_variables, run_deck
+    try:
+        args = parse(argv if argv is not None else sys.argv[1:])
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else 2
+    from lammps_plugin.runner import DeckError, RunInterrupted, deck_variables, run_deck
 
     deck = Path(args.deck) if args.deck else DEFAULT_DECK
     variables = {} if args.deck or args.resume else dict(DEFAULT_VARS)
@@ -50,20 +88,31 @@ def main(argv=None) -> int:
     if args.resume and not args.deck:
         deck = None            # the checkpoint's own deck
     if args.list_vars:
+        if deck is None or not deck.is_file():
+            return _one_line(f"deck: file {deck} does not exist")
         for k, v in sorted(deck_variables(deck.resolve()).items()):
             print(f"{k:14s} {v}")
         return 0
     out = Path(args.out) if args.out else None
     if args.resume and out is None:
-        print("error: --resume needs --out RUN_FOLDER", file=sys.stderr)
-        return 2
+        return _one_line("--resume needs --out RUN_FOLDER")
     try:
         res = run_deck(deck, variables, out, progress=not args.no_progress,
                        allow_large_dt=args.allow_large_dt, checkpoint_every=args.checkpoint_every,
                        resume=args.resume)
+    except RunInterrupted as exc:
+        where = exc.run_dir
+        how = (f"resume with: python3 driver/run.py --out {_quoted(where)} --resume" if exc.resumable
+               else "this deck cannot resume (it declares no `resume` variable)")
+        print(f"error: interrupted at step {exc.step}; {how}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:   # before LAMMPS ran, or a second Ctrl-C
+        print("error: interrupted; the run folder, if any, says where it stopped", file=sys.stderr)
+        return 130
     except DeckError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        if args.debug:
+            raise
+        return _one_line(str(exc))
     except Exception as exc:  # the run started and failed: one line, the folder says so too
         if args.debug:
             raise
@@ -75,6 +124,12 @@ def main(argv=None) -> int:
           f"{s['wall_time_s']:.1f} s wall ({s['us_per_step'] or 0:.2f} us/step)")
     print(f"results in {res.out_dir}")
     return 0
+
+
+def _quoted(path) -> str:
+    import shlex
+
+    return shlex.quote(str(path))
 
 
 if __name__ == "__main__":

@@ -283,6 +283,15 @@ class Coupling:
         except Exception:
             pass
 
+    def request_halt(self):
+        """Ask LAMMPS to stop at the next update (the deck's ``fix bemhalt`` on ``bem_error``),
+        without an error: the driver's answer to Ctrl-C (runner.StopRequest), which may arrive
+        while LAMMPS is inside this callback."""
+        try:
+            self.lmp.set_internal_variable("bem_error", 1.0)
+        except Exception:
+            pass
+
     def _coulomb_call(self, ntimestep, nlocal, tag, x, f):
         """Coulomb mode without the adaptive rule: one numba call does the whole update."""
         t0 = time.perf_counter()

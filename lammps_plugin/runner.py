@@ -14,7 +14,9 @@ import json
 import math
 import os
 import re
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -142,12 +144,12 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
                 raise DeckError(f"resume: {k} = {v} differs from the checkpoint's "
                                 f"{k} = {old if old is not None else '(deck default)'}; a resumed run keeps its variables")
         variables = dict(checkpoint["overrides"])
-        variables["resume"] = str(Path(out_dir).resolve() / checkpoint.get("restart", "checkpoint.restart"))
+        # LAMMPS runs in the run folder: the restart file by its own name (a folder path with
+        # a space would split LAMMPS's command line)
+        variables["resume"] = checkpoint.get("restart", "checkpoint.restart")
     deck = Path(deck).resolve()
     if not deck.exists():
         raise DeckError(f"deck: file {deck} does not exist")
-    if checkpoint is not None:
-        _truncate_dumps(Path(out_dir), checkpoint["step"])
     accepted = deck_variables(deck, inputs_dir)
     unknown = sorted(set(variables) - set(accepted) - {"inputs"})
     if unknown:
@@ -172,51 +174,232 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
         variables["eta_pp"], variables["eta_pw"] = f"{eta_pp:.6g}", f"{eta_pw:.6g}"
         values.update(eta_pp=variables["eta_pp"], eta_pw=variables["eta_pw"])
 
-    for k, v in values.items():
-        if k in ("data",) and v and not Path(_substitute(v, values)).exists():
-            raise DeckError(f"data: data file {_substitute(v, values)} does not exist")
+    if "data" in accepted and not resume:
+        _check_data(variables, values, accepted)
 
-    out_dir = Path(out_dir).resolve() if out_dir else _new_run_dir(deck.stem)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    folder = RunFolder.claim(Path(out_dir) if out_dir else _new_run_dir(deck.stem), resume)
+    stop = StopRequest()
     try:
-        return _run_in(out_dir, deck, values, variables, plugin, progress, chunks, allow_large_dt, keep_open,
-                       inputs_dir, setup_hook, checkpoint_every, resume, checkpoint)
-    except Exception as exc:  # the folder says it failed (summary and name); the error goes on up
-        exc.run_dir = out_dir if resume else _mark_failed(out_dir, deck, values, variables, exc)
+        if checkpoint is not None:
+            _truncate_dumps(folder.path, checkpoint["step"])
+        with stop:
+            return _run_in(folder, deck, values, variables, plugin, progress, chunks, allow_large_dt,
+                           keep_open, inputs_dir, setup_hook, checkpoint_every, resume, checkpoint, stop)
+    except RunInterrupted as exc:
+        exc.run_dir = folder.path
+        folder.write_status("interrupted", deck, values, variables, f"interrupted at step {exc.step}",
+                            step=exc.step, resumable=exc.resumable)
         raise
+    except DeckError as exc:   # bad input found once LAMMPS had read the deck: nothing ran
+        exc.run_dir = folder.path
+        if not folder.stepped:
+            if not resume:
+                folder.discard()
+            exc.run_dir = None
+        else:
+            folder.write_status("failed", deck, values, variables, f"{type(exc).__name__}: {exc}")
+        raise
+    except Exception as exc:  # the folder says it failed (summary.json, FAILED); the error goes on up
+        exc.run_dir = folder.path
+        folder.write_status("failed", deck, values, variables, f"{type(exc).__name__}: {exc}")
+        raise
+    finally:
+        folder.release()
 
 
-def _mark_failed(out_dir: Path, deck: Path, values: dict, variables: dict, exc: Exception) -> Path:
-    """Write ``summary.json`` with ``"status": "failed"`` and the error, and rename the folder
-    to ``<name>.failed`` (an earlier one of that name is replaced); returns the new path."""
-    import shutil
+class RunInterrupted(Exception):
+    """Ctrl-C (SIGINT) or SIGTERM stopped the run between two chunks; a checkpoint was written."""
 
-    summary = {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "deck": str(deck),
-               "variables": values, "overrides": variables}
-    try:
-        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-        failed = out_dir.with_name(out_dir.name + ".failed")
-        if failed.exists():
-            shutil.rmtree(failed)
-        os.replace(out_dir, failed)
-        return failed
-    except OSError:
-        return out_dir
+    def __init__(self, step: int, resumable: bool):
+        super().__init__(f"interrupted at step {step}")
+        self.step, self.resumable = step, resumable
 
 
-def _run_in(out_dir, deck, values, variables, plugin, progress, chunks, allow_large_dt, keep_open, inputs_dir,
-            setup_hook, checkpoint_every, resume, checkpoint) -> RunResult:
+class StopRequest:
+    """While active (a ``with`` block, main thread only), SIGINT and SIGTERM only *ask* the run
+    to stop: the chunk loop stops at the end of the chunk, and a charged run's callback halts
+    LAMMPS at its next update (``Coupling.request_halt``), so that the run stops within a
+    chunk, writes a checkpoint and raises :class:`RunInterrupted`.  (An exception raised in a
+    ctypes callback is swallowed by ctypes and the run goes on: that is why nothing is raised
+    in the handler.)  A second signal raises ``KeyboardInterrupt`` at once."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.requested = False
+        self.coupling = None
+        self._old = {}
+
+    def _handler(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        if self.coupling is not None:
+            self.coupling.request_halt()
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+        return False
+
+
+class RunFolder:
+    """A run's folder, which is the user's: a new run only goes into a folder that does not
+    exist or is empty; ``--resume`` only into one that holds a checkpoint.  While the run lives
+    it holds an exclusive lock (``run.lock``, flock): a second run into the folder is refused.
+    A run that fails writes its failure into its own ``summary.json`` and a ``FAILED`` file and
+    touches nothing else (no renaming, no deleting)."""
+
+    LOCK = "run.lock"
+
+    def __init__(self, path: Path, created: bool):
+        self.path, self.created = path, created
+        self.stepped = False          # set once LAMMPS has taken a step (the run has results)
+        self._lock = None
+
+    @classmethod
+    def claim(cls, path: Path, resume: bool) -> "RunFolder":
+        path = Path(os.path.abspath(path))
+        if path.exists() and not path.is_dir():
+            raise DeckError(f"out: {path} is a file, not a folder; give --out a new folder")
+        created = not path.exists()
+        if not resume and not created:
+            entries = sorted(p.name for p in path.iterdir())
+            if entries:
+                what = _describe_folder(path, entries)
+                raise DeckError(f"out: {path} already holds {what}; a new run goes into a new or empty folder "
+                                "(choose another --out, or --resume to continue a run there)")
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise DeckError(f"out: cannot create the run folder {path}: {exc.strerror}") from None
+        folder = cls(path, created)
+        folder._acquire()
+        return folder
+
+    def _acquire(self):
+        import fcntl
+
+        lock = self.path / self.LOCK
+        try:
+            fh = open(lock, "a+")
+        except OSError as exc:
+            raise DeckError(f"out: cannot write into the run folder {self.path}: {exc.strerror}") from None
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.seek(0)
+            who = fh.read().strip()
+            fh.close()
+            raise DeckError(f"out: another run is writing into {self.path}"
+                            + (f" (pid {who})" if who else "") + "; wait for it to end, or choose another --out") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(str(os.getpid()))
+        fh.flush()
+        self._lock = fh
+
+    def release(self):
+        if self._lock is not None:
+            (self.path / self.LOCK).unlink(missing_ok=True)
+            self._lock.close()
+            self._lock = None
+
+    def discard(self):
+        """Remove what this run wrote into the folder it claimed empty (bad input found before
+        the first step, so nothing of value): its files, and the folder if the run created it."""
+        for p in self.path.iterdir():
+            if p.name != self.LOCK and p.is_file():
+                p.unlink(missing_ok=True)
+        if self.created:
+            self.release()
+            try:
+                self.path.rmdir()
+            except OSError:
+                pass
+
+    def write_status(self, status: str, deck, values, variables, error: str, **extra):
+        """``summary.json`` with ``status`` (failed | interrupted) and the error, and for a failure
+        a ``FAILED`` file holding the error line."""
+        summary = {"status": status, "error": error, "deck": str(deck), "variables": values,
+                   "overrides": variables, **extra}
+        try:
+            (self.path / "summary.json").write_text(json.dumps(summary, indent=2))
+            failed = self.path / "FAILED"
+            if status == "failed":
+                failed.write_text(error + "\n")
+            else:
+                failed.unlink(missing_ok=True)
+        except OSError:
+            pass
+
+
+def _describe_folder(path: Path, entries: list[str]) -> str:
+    s = path / "summary.json"
+    if s.exists():
+        try:
+            status = json.loads(s.read_text()).get("status", "?")
+        except (OSError, ValueError):
+            status = "?"
+        return {"ok": "a finished run", "failed": "a failed run", "interrupted": "an interrupted run"}.get(
+            status, "a run") + " (summary.json)"
+    if "checkpoint.json" in entries:
+        return "a killed run (checkpoint.json)"
+    shown = ", ".join(entries[:3]) + (f", ... ({len(entries)} entries)" if len(entries) > 3 else "")
+    return f"files ({shown})"
+
+
+def _check_data(variables: dict, values: dict, accepted: dict) -> None:
+    """The deck's data file, checked before LAMMPS reads it (:mod:`lammps_plugin.data_file`);
+    a relative name given by the user is taken from the working directory (LAMMPS runs in the
+    run folder) and recorded as an absolute path."""
+    from .data_file import read_checked
+
+    raw = values.get("data")
+    if not raw:
+        return
+    name = _substitute(raw, values)
+    if "data" in variables and not os.path.isabs(name):
+        name = os.path.abspath(name)
+        variables["data"] = values["data"] = name
+    if not Path(name).exists():
+        raise DeckError(f"data: data file {name} does not exist")
+    read_checked(name)
+
+
+def _session_log(out_dir: Path, resume: bool) -> str:
+    """The log file of this session: ``log.lammps`` for a fresh run; each resumed session its
+    own, ``log.resume.lammps``, ``log.resume2.lammps``, ... (none overwrites another)."""
+    if not resume:
+        return "log.lammps"
+    for k in range(1, 100000):
+        name = "log.resume.lammps" if k == 1 else f"log.resume{k}.lammps"
+        if not (out_dir / name).exists():
+            return name
+    raise DeckError(f"resume: {out_dir} holds 100000 resumed sessions' logs already")
+
+
+def _run_in(folder, deck, values, variables, plugin, progress, chunks, allow_large_dt, keep_open, inputs_dir,
+            setup_hook, checkpoint_every, resume, checkpoint, stop) -> RunResult:
+    out_dir = folder.path
     cwd = os.getcwd()
     os.chdir(out_dir)
     t0 = time.perf_counter()
-    lmp = new_lammps(log=out_dir / ("log.resume.lammps" if resume else "log.lammps"))
+    lmp = new_lammps(log=_session_log(out_dir, resume))
     try:
         if plugin is not None:
             from .contact_plugin import load
 
             load(lmp, plugin)
-        for k, v in {**variables, "inputs": str(inputs_dir)}.items():
-            lmp.command(f"variable {k} index {v}")
+        for k, v in {**variables, "inputs": _lammps_path(inputs_dir, out_dir, "inputs")}.items():
+            lmp.command(f"variable {k} index {_lammps_word(k, v, out_dir)}")
         # a resumed run continues the counts of the session(s) before the checkpoint
         state = {"steps": 0, "checked": False, "coupling": None,
                  "start_step": int(checkpoint.get("start_step", 0)) if checkpoint else None}
@@ -236,6 +419,9 @@ def _run_in(out_dir, deck, values, variables, plugin, progress, chunks, allow_la
                 from .coupling import attach  # neutral scenes never import the BEM
 
                 state["coupling"] = attach(lmp, "bem")
+                stop.coupling = state["coupling"]
+                if stop.requested:
+                    stop.coupling.request_halt()
                 bem_file = out_dir / checkpoint.get("bem_state", "bem_state.npz") if checkpoint else None
                 if bem_file is not None and bem_file.exists():
                     state["coupling"].load_state(bem_file)
@@ -247,13 +433,13 @@ def _run_in(out_dir, deck, values, variables, plugin, progress, chunks, allow_la
             if re.search(r"\bupto\b", extra):  # run N upto: N is a target step
                 extra = re.sub(r"\bupto\b", "", extra)
                 nsteps -= int(lmp.get_thermo("step"))
-            saver = None
-            if checkpoint_every > 0:
-                saver = _Checkpointer(lmp, out_dir, deck, {k: v for k, v in variables.items() if k != "resume"},
-                                      coupling, checkpoint_every, state["start_step"],
-                                      t0 - (float(checkpoint.get("wall_s", 0.0)) if checkpoint else 0.0))
+            saver = _Checkpointer(lmp, out_dir, deck, {k: v for k, v in variables.items() if k != "resume"},
+                                  coupling, checkpoint_every, state["start_step"],
+                                  t0 - (float(checkpoint.get("wall_s", 0.0)) if checkpoint else 0.0),
+                                  resumable="resume" in values)
+            folder.stepped = True
             state["steps"] += _chunked_run(lmp, nsteps, extra, chunks, progress, settle,
-                                           coupling.raise_if_failed if coupling else None, saver)
+                                           coupling.raise_if_failed if coupling else None, saver, stop)
 
         from .deck import DeckSyntaxError, Interpreter
 
@@ -261,6 +447,8 @@ def _run_in(out_dir, deck, values, variables, plugin, progress, chunks, allow_la
             Interpreter(lmp, on_run).run_file(deck)
         except DeckSyntaxError as exc:
             raise DeckError(f"deck {deck.name}: {exc}") from None
+        if state["checked"]:
+            _dump_final_frame(lmp, values)
         steps_run, coupling = state["steps"], state["coupling"]
         wall = time.perf_counter() - t0
         if checkpoint is not None:   # the whole run: the steps and wall time before the checkpoint too
@@ -316,6 +504,16 @@ def _resolve_radii(variables: dict, values: dict, accepted: dict) -> None:
     poly = r is not None and r.size > 1 and float(r.max() - r.min()) > 1e-9 * float(r.max())
     if want == "auto":
         want = "data" if poly or r is None else "rp"
+    rpc = _float_or_none(values.get("rp")), _float_or_none(values.get("dbl"))
+    if want == "rp" and r is not None and None not in rpc and \
+            np.any(np.abs(r - (rpc[0] + rpc[1])) > 1e-6 * (rpc[0] + rpc[1])):
+        # `set diameter` would resize every particle about its centre: the contacts of the
+        # agglomerate (or its overlaps) would be gone before the first step
+        sizes = f"radius {r[0]:.4g} m" if not poly else f"radii {r.min():.4g} to {r.max():.4g} m"
+        raise DeckError(f"radii: the data file {Path(_substitute(data, values)).name} holds particles of {sizes}, "
+                        f"not rp + dbl = {rpc[0] + rpc[1]:.4g} m; resizing them in place would break every "
+                        f"contact. Use -var radii data (the file's sizes as they are) or -var rp "
+                        f"{float(r.mean()) - rpc[1]:.4g} (r_pc - dbl), or rescale the file")
     if want == "data" and poly and values.get("contact") == "lammps":
         raise DeckError(f"radii: the data file {Path(_substitute(data, values)).name} holds particles of "
                         f"{r.size} radii between {r.min():.4g} and {r.max():.4g} m, which needs contact marshall "
@@ -374,10 +572,13 @@ def _settled(history, window: float) -> bool:
 
 
 def _chunked_run(lmp, nsteps: int, extra: str, chunks: int, progress: bool, settle_window: float = 0.0,
-                 check=None, saver=None) -> int:
+                 check=None, saver=None, stop=None) -> int:
     """Run ``nsteps`` in chunks (progress bar); stop early on ``fix halt`` or, with
     ``settle_window`` > 0 [s] and a deck that defines ``ncontacts`` and ``erot``, once
-    nothing changes any more (:func:`_settled`)."""
+    nothing changes any more (:func:`_settled`) — but never before the agglomerate has
+    reached the wall, where the deck says where that is (``wall_hit``, an equal-style
+    variable > 0 once it has: inputs/impact.lmp).  ``stop`` (:class:`StopRequest`): after a
+    signal, write a checkpoint and raise :class:`RunInterrupted`."""
     if nsteps <= 0:
         lmp.command(f"run {nsteps}{extra}")
         return 0
@@ -387,16 +588,21 @@ def _chunked_run(lmp, nsteps: int, extra: str, chunks: int, progress: bool, sett
     dt = float(lmp.extract_global("dt"))
     if settle_window > 0:
         size = max(1, min(size, int(settle_window / (5 * dt))))
+    armed = not lmp.has_id("variable", "wall_hit")
     history = []
     done = 0
     step0 = int(lmp.get_thermo("step"))
     bar = tqdm(total=nsteps, unit="step", disable=not progress, leave=False, mininterval=1.0)
     try:
         while done < nsteps:
+            if stop is not None and stop.requested:
+                _interrupt(lmp, saver)
             n = min(size, nsteps - done)
             flags = "" if done == 0 else " pre no"
             post = " post no" if done + n < nsteps else ""
             lmp.command(f"run {n}{flags}{post}{extra}")
+            if stop is not None and stop.requested:
+                _interrupt(lmp, saver)
             if check is not None:
                 check()
             advanced = int(lmp.get_thermo("step")) - step0 - done
@@ -407,14 +613,74 @@ def _chunked_run(lmp, nsteps: int, extra: str, chunks: int, progress: bool, sett
             if saver is not None:
                 saver.chunk_done()
             if settle_window > 0:
-                history.append((float(lmp.get_thermo("time")), int(round(lmp.extract_variable("ncontacts"))),
-                                float(lmp.get_thermo("ke")) + float(lmp.extract_compute("erot", 0, 0))))
-                if _settled(history, settle_window):
+                if not armed:
+                    armed = float(lmp.extract_variable("wall_hit")) > 0
+                if armed:
+                    history.append((float(lmp.get_thermo("time")), int(round(lmp.extract_variable("ncontacts"))),
+                                    float(lmp.get_thermo("ke")) + float(lmp.extract_compute("erot", 0, 0))))
+                if history and _settled(history, settle_window):
                     lmp.command("run 0 post no")
                     break
     finally:
         bar.close()
     return done
+
+
+def _interrupt(lmp, saver) -> None:
+    """A signal asked the run to stop: a checkpoint at this step, then :class:`RunInterrupted`."""
+    step = int(lmp.get_thermo("step"))
+    if saver is not None:
+        saver.write()
+    raise RunInterrupted(step, saver is not None and saver.resumable)
+
+
+def _dump_final_frame(lmp, values: dict) -> None:
+    """Every dump gets a frame at the run's last step (``dump_every`` longer than the run, or a
+    stop rule that ended it between two dump steps, would leave the last frame older than the
+    end; the analysis reads the final state from the last frame).  Done by one ``run 0`` with
+    every dump's interval set to 1 (LAMMPS writes no frame twice); the deck has ended."""
+    dumps = lmp.available_ids("dump")
+    every = _float_or_none(values.get("dump_every"))
+    step = int(lmp.get_thermo("step"))
+    if not dumps or (every and step % int(every) == 0):
+        return
+    for d in dumps:
+        lmp.command(f"dump_modify {d} every 1")
+    lmp.command("run 0 post no")
+
+
+_UNSAFE = re.compile(r"[\s'\"#$&]|[^\x00-\x7f]")
+
+
+def _lammps_path(path, out_dir: Path, link_name: str) -> str:
+    """A file or folder name that LAMMPS's command line takes as one word: the absolute path,
+    or, if that has a space, quote, ``#``, ``$`` or a non-ASCII letter (LAMMPS splits words at
+    spaces and substitutes inside ``${...}``), a relative path from the run folder (LAMMPS
+    runs there), or else a symbolic link in the run folder named ``link_name``."""
+    path = os.path.abspath(path)
+    if not _UNSAFE.search(path):
+        return path
+    rel = os.path.relpath(path, out_dir)
+    if not _UNSAFE.search(rel):
+        return rel
+    link = out_dir / link_name
+    if link.is_symlink() and os.readlink(link) == path:
+        return link_name
+    if link.exists() or link.is_symlink():
+        raise DeckError(f"{link_name}: the path {path} has characters LAMMPS cannot take and "
+                        f"{link} exists; move the file to a path without spaces")
+    os.symlink(path, link)
+    return link_name
+
+
+def _lammps_word(name: str, value: str, out_dir: Path) -> str:
+    """The value of ``-var name value`` as LAMMPS reads it: a data file through
+    :func:`_lammps_path`; any other value with a space quoted."""
+    if name == "data" and value and Path(value).exists():
+        return _lammps_path(value, out_dir, "input.data")
+    if _UNSAFE.search(value) and not any(c in value for c in "\"'"):
+        return f'"{value}"'
+    return value
 
 
 def _check_setup(lmp, values: dict, allow_large_dt: bool) -> None:
@@ -477,25 +743,30 @@ def _summary(lmp, deck: Path, values: dict, overrides: dict, steps: int, wall: f
 
 
 class _Checkpointer:
-    """Writes a restartable checkpoint every ``every`` chunks (atomic: json last)."""
+    """Writes a restartable checkpoint every ``every`` chunks (0: only when asked, at an
+    interrupt); atomic: checkpoint.json last."""
 
     def __init__(self, lmp, out_dir: Path, deck: Path, overrides: dict, coupling, every: int,
-                 start_step: int = 0, t_origin: float | None = None):
+                 start_step: int = 0, t_origin: float | None = None, resumable: bool = True):
         self.lmp, self.out_dir, self.deck, self.overrides = lmp, Path(out_dir), deck, overrides
         self.coupling, self.every, self.count = coupling, every, 0
         self.start_step = start_step            # the step the whole run began at
         self.t_origin = time.perf_counter() if t_origin is None else t_origin   # its wall-clock origin
+        self.resumable = resumable              # the deck takes `resume` (inputs/impact.lmp does)
 
     def chunk_done(self):
         self.count += 1
-        if self.count % self.every:
-            return
+        if self.every > 0 and self.count % self.every == 0:
+            self.write()
+
+    def write(self):
         # every file of a checkpoint is named by its step and written in full before
         # checkpoint.json (replaced atomically) points to them; then the older ones go: a kill
-        # at any moment leaves one complete, consistent checkpoint
+        # at any moment leaves one complete, consistent checkpoint.  LAMMPS runs in the run
+        # folder: files by their own names (a folder path with a space would split the command)
         step = int(self.lmp.get_thermo("step"))
         restart, bem_state = f"checkpoint.{step}.restart", f"bem_state.{step}.npz"
-        self.lmp.command(f"write_restart {self.out_dir / restart}")
+        self.lmp.command(f"write_restart {restart}")
         if self.coupling is not None:
             self.coupling.save_state(self.out_dir / bem_state)
         info = {"step": step, "deck": str(self.deck), "overrides": self.overrides, "start_step": self.start_step,

@@ -127,7 +127,7 @@ def test_deck_itself_rejects_bad_orientation(tmp_path):
 
 def test_a_failed_run_says_so(tmp_path):
     """A run that breaks the double-shell model (huge charges: patch shells intersect) ends in one
-    error line (exit 1); its folder is renamed <out>.failed with a summary saying why, and the
+    error line (exit 1); its folder keeps its name and says why (summary.json, FAILED), and the
     analysis refuses it.  A bad npatch is refused before anything runs (exit 2)."""
     from lammps_plugin.postprocess import impact_stats
 
@@ -136,12 +136,13 @@ def test_a_failed_run_says_so(tmp_path):
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 1 and "Traceback" not in out.stderr
     assert out.stderr.strip().startswith("error: the run failed: step") and "patch shells of atoms" in out.stderr
-    failed = tmp_path / "big.failed"
-    assert failed.is_dir() and not (tmp_path / "big").exists()
+    failed = tmp_path / "big"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["big"]          # nothing renamed, nothing beside it
     s = json.loads((failed / "summary.json").read_text())
     assert s["status"] == "failed" and "PatchIntersectionError" in s["error"]
+    assert "patch shells of atoms" in (failed / "FAILED").read_text()
     with pytest.raises(ValueError, match="holds a failed run"):
-        impact_stats.ImpactStats(failed).run()
+        impact_stats.ImpactStats.from_run(failed).run()
     out = subprocess.run(run + ["-var", "kappa_p", "4", "-var", "npatch", "100", "--out", str(tmp_path / "np")],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 2 and "Traceback" not in out.stderr

@@ -63,12 +63,47 @@ def test_a_two_size_agglomerate_runs_charged_with_its_own_radii(tmp_path, kappa_
         res.lmp.close()
 
 
+def _scaled_file(tmp_path, f: float):
+    """The shipped agglomerate of seed 1 with every length (box, diameters, positions) times f."""
+    lines = (INPUTS / "agglomerates" / "agglomerate_seed1.data").read_text().splitlines()
+    out, section = [], None
+    for ln in lines:
+        w = ln.split()
+        if ln.strip().endswith(("xlo xhi", "ylo yhi", "zlo zhi")):
+            ln = f"{float(w[0]) * f!r} {float(w[1]) * f!r} {w[2]} {w[3]}"
+        elif w[:1] in (["Atoms"], ["Velocities"]):
+            section = w[0]
+        elif section == "Atoms" and len(w) >= 7:
+            ln = " ".join([w[0], w[1], repr(float(w[2]) * f), w[3], *(repr(float(v) * f) for v in w[4:7]), *w[7:]])
+        out.append(ln)
+    path = tmp_path / f"scaled{f:g}.data"
+    path.write_text("\n".join(out) + "\n")
+    return path
+
+
 def test_monodisperse_files_take_the_decks_rp_and_native_contacts_refuse_two_sizes(tmp_path):
-    res = run_deck(INPUTS / "impact.lmp", {"rp": 8e-6, "tmax": 1e-7}, tmp_path / "mono", progress=False, keep_open=True)
+    f = (8e-6 + TABLE1["dbl"]) / RPC        # the agglomerate of seed 1 at r_pc = 8.3 um
+    res = run_deck(INPUTS / "impact.lmp", {"data": str(_scaled_file(tmp_path, f)), "rp": 8e-6, "tmax": 1e-7},
+                   tmp_path / "mono", progress=False, keep_open=True)
     try:
         assert res.summary["variables"]["radii"] == "rp"
         r = np.array(res.lmp.numpy.extract_atom("radius")[:50])
         assert np.allclose(r, 8e-6 + TABLE1["dbl"], rtol=1e-12)
+    finally:
+        res.lmp.close()
+    # a uniform file at another size is never resized in place (every contact would be lost):
+    # refused, with the two ways out; `radii data` keeps the file's size
+    for radii in ("auto", "rp"):
+        with pytest.raises(DeckError, match=r"radii: the data file agglomerate_seed1.data holds particles of radius "
+                                            r"1.03e-05 m, not rp \+ dbl = 8.3e-06 m; resizing them in place would "
+                                            r"break every contact. Use -var radii data .* or -var rp 1e-05"):
+            run_deck(INPUTS / "impact.lmp", {"rp": 8e-6, "radii": radii, "tmax": 1e-7}, tmp_path / f"shrunk_{radii}",
+                     progress=False)
+    assert not (tmp_path / "shrunk_rp").exists()                         # refused before any folder exists
+    res = run_deck(INPUTS / "impact.lmp", {"rp": 8e-6, "radii": "data", "tmax": 1e-7}, tmp_path / "asis",
+                   progress=False, keep_open=True)
+    try:
+        assert np.allclose(np.array(res.lmp.numpy.extract_atom("radius")[:50]), RPC, rtol=1e-12)
     finally:
         res.lmp.close()
     with pytest.raises(DeckError, match=r"radii: the data file two_sizes.data holds particles of 50 radii between "

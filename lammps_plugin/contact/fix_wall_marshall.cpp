@@ -88,6 +88,7 @@ void FixWallMarshall::setup(int vflag)
 
 void FixWallMarshall::post_force(int /*vflag*/)
 {
+  FlushDenormals guard;    // denormals are zero in here, and only in here (marshall_law.h)
   const bool update_history = !update->setupflag;
   const double dt = update->dt;
   double **x = atom->x, **v = atom->v, **f = atom->f;

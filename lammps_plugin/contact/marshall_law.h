@@ -13,32 +13,44 @@
 
 namespace MarshallLaw {
 
-/* Flush denormals to zero on this thread (x86 MXCSR FTZ + DAZ); returns the previous state.
+/* Denormals are zero inside the plugin's own arithmetic (x86 MXCSR FTZ + DAZ), and only there.
    A particle resting alone on the wall, or a pair at rest, relaxes exponentially toward the
    exact JKR equilibrium with nothing to perturb it, so its velocity, spin and force decay
    into the denormal range (< 2.2e-308) after some 1e5 damping times (~50 ms here), where
    every arithmetic operation costs ~100 times more: measured, the step time of a neutral
    impact rose from 2.3 to 8.7 us after 55 ms, 85 % of it in nve/sphere and the wall.  Such
-   values are zero for any SI quantity of this model. */
-inline unsigned int flush_denormals()
-{
-#if defined(__SSE__)
-  const unsigned int old = _mm_getcsr();
-  _mm_setcsr(old | 0x8040u);    // FTZ (bit 15) | DAZ (bit 6)
-  return old;
-#else
-  return 0u;
-#endif
-}
+   values are zero for any SI quantity of this model.  With denormal inputs read as 0 (DAZ)
+   and results flushed to 0 (FTZ) the contact forces, torques and histories the plugin writes
+   are never denormal, so the velocities nve/sphere integrates from them stop decaying at a
+   normal value instead of underflowing.
 
-inline void restore_fp_state(unsigned int old)
-{
+   The mode is the calling thread's, shared with everything else in the process (LAMMPS's
+   other styles, numpy, the numba BEM of a fix external callback), so it is set on entry to
+   each plugin function that computes (PairMarshall::compute and single,
+   FixWallMarshall::post_force) and restored on every exit, exceptions included: declare
+   `MarshallLaw::FlushDenormals guard;` as the function's first statement.  Restored are the
+   control bits as they were on entry (rounding, exception masks, FTZ/DAZ); the status flags
+   raised inside (inexact, underflow, ...) are kept, as they would be without the guard.
+   Cost: one stmxcsr and two ldmxcsr per call, a few ns, against ~1 us of contact work per step.
+   Without SSE (not x86) the guard does nothing. */
+class FlushDenormals {
+ public:
 #if defined(__SSE__)
-  _mm_setcsr(old);
+  static constexpr unsigned int MODE = 0x8040u;      // FTZ (bit 15) | DAZ (bit 6)
+  static constexpr unsigned int STATUS = 0x003Fu;    // sticky exception flags (bits 0-5)
+  FlushDenormals() : saved(_mm_getcsr()) { _mm_setcsr(saved | MODE); }
+  ~FlushDenormals() { _mm_setcsr((saved & ~STATUS) | (_mm_getcsr() & STATUS)); }
 #else
-  (void) old;
+  FlushDenormals() {}
 #endif
-}
+  FlushDenormals(const FlushDenormals &) = delete;
+  FlushDenormals &operator=(const FlushDenormals &) = delete;
+
+ private:
+#if defined(__SSE__)
+  const unsigned int saved;    // MXCSR on entry
+#endif
+};
 
 static constexpr double SIX13 = 1.8171205928321397;    // 6^(1/3)
 static constexpr double S_MIN = 0.5503212081491045;    // sqrt(a/a0) at delta = -delta_C: 6^(-1/3)

@@ -41,13 +41,10 @@ PairMarshall::PairMarshall(LAMMPS *lmp) : Pair(lmp)
   maxrad = nullptr;
   hist = nullptr;
   stamp = 0;
-  fp_saved = 0;
-  fp_set = false;
 }
 
 PairMarshall::~PairMarshall()
 {
-  if (fp_set) restore_fp_state(fp_saved);
   delete[] svector;
   if (modify && modify->get_fix_by_id(HISTORY_ID)) modify->delete_fix(HISTORY_ID);
   if (allocated) {
@@ -193,10 +190,6 @@ void PairMarshall::init_style()
     error->all(FLERR, "pair marshall with periodic boundaries requires comm_modify vel yes");
 
   neighbor->add_request(this, NeighConst::REQ_SIZE);
-  if (!fp_set) {    // denormals -> 0 on this thread while the style exists (see marshall_law.h)
-    fp_saved = flush_denormals();
-    fp_set = true;
-  }
 
   auto f = modify->get_fix_by_id(HISTORY_ID);
   if (!f) f = modify->add_fix(std::string(HISTORY_ID) + " all MARSHALL/HISTORY");
@@ -247,6 +240,7 @@ double PairMarshall::init_one(int i, int j)
 
 void PairMarshall::compute(int eflag, int vflag)
 {
+  FlushDenormals guard;    // denormals are zero in here, and only in here (marshall_law.h)
   ev_init(eflag, vflag);
   stamp++;
   const bool update_history = !update->setupflag;
@@ -327,6 +321,7 @@ void PairMarshall::compute(int eflag, int vflag)
 double PairMarshall::single(int i, int j, int /*itype*/, int /*jtype*/, double rsq, double /*fc*/,
                             double /*flj*/, double &fforce)
 {
+  FlushDenormals guard;
   for (int q = 0; q < single_extra; q++) svector[q] = 0.0;
   fforce = 0.0;
   const tagint *tag = atom->tag;

@@ -48,8 +48,6 @@ class PairMarshall : public Pair {
   double **dcmax;                    // largest pull-off distance delta_C per type pair [m]
   class FixMarshallHistory *hist;
   int stamp;
-  unsigned int fp_saved;    // MXCSR before flush_denormals(), restored by the destructor
-  bool fp_set;
 
   void allocate();
   MarshallLaw::Material mix(const double *pi, const double *pj) const;

@@ -9,39 +9,26 @@ contact between them, i.e. the pair row has a non-zero normal or tangential forc
 plugin's ``pair_style marshall``, by ``9^(-1/3) delta_C`` with LAMMPS's ``granular jkr``;
 non-contacting pairs are either not listed or listed with all forces exactly zero).  Clusters are the connected components of the bond graph
 (scipy.sparse.csgraph), isolated particles included.  ``Theta_fr = (N_agg - 1)/(N_p - 1)``
-is taken at the last frame ("final state" = end of the run; see ``--settle``).
+is taken at the last frame ("final state" = end of the run).
+
+The atoms (count, ids) are atoms.dump's first frame's; ids need not be 1..N.  Every folder is
+checked first (lammps_plugin.postprocess.runfolder): a bad one ends in one ``error:`` line.
 """
 from __future__ import annotations
-
-import argparse
-from pathlib import Path
 
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from . import runfolder
+
 
 def read_local_dump(path):
     """Yield ``(step, columns, rows)`` for each frame of a LAMMPS text dump (local or per-atom:
-    same layout, ``NUMBER OF ENTRIES``/``ATOMS``)."""
-    with open(path) as fh:
-        lines = iter(fh)
-        step = None
-        for line in lines:
-            if not line.startswith("ITEM: TIMESTEP"):
-                continue
-            try:
-                step = int(next(lines))
-                next(lines)  # ITEM: NUMBER OF ENTRIES
-                n = int(next(lines))
-                for _ in range(4):  # box bounds
-                    next(lines)
-                cols = next(lines).split()[2:]
-                rows = np.array([next(lines).split() for _ in range(n)], dtype=float).reshape(n, len(cols))
-            except (StopIteration, ValueError):   # cut off (a killed run) or not a LAMMPS dump
-                where = f"the frame of step {step}" if step is not None else "its first frame"
-                raise ValueError(f"{path}: {where} is truncated or malformed") from None
-            yield step, cols, rows
+    same layout, ``NUMBER OF ENTRIES``/``ATOMS``), after checking the whole file
+    (:func:`runfolder.scan_dump`: a cut-off last frame, a row count that is not the header's,
+    rows with missing columns are an :class:`runfolder.AnalysisError` naming the file)."""
+    yield from runfolder.read_frames(path)
 
 
 def bonds(cols, rows):
@@ -51,11 +38,34 @@ def bonds(cols, rows):
     return ids[np.any(forces != 0.0, axis=1)]
 
 
-def n_clusters(bond_ids: np.ndarray, n_atoms: int) -> tuple[int, np.ndarray]:
-    """Number of connected components and labels (atom id k -> labels[k-1])."""
-    b = np.asarray(bond_ids, dtype=int).reshape(-1, 2) - 1
-    g = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(n_atoms, n_atoms))
+def n_clusters(bond_ids: np.ndarray, n_atoms: int, ids: np.ndarray | None = None) -> tuple[int, np.ndarray]:
+    """Number of connected components and labels of ``n_atoms`` atoms bonded by the pairs of
+    atom ids ``bond_ids`` (M, 2).  ``ids``: the sorted atom ids (atom index k = the k-th
+    smallest id, labels[k]); None: ids 1..n_atoms (atom id k -> labels[k-1])."""
+    b = np.asarray(bond_ids, dtype=np.int64).reshape(-1, 2)
+    if ids is None:
+        if b.size and (b.min() < 1 or b.max() > n_atoms):
+            raise ValueError(f"a bond names atom {int(b.max() if b.max() > n_atoms else b.min())}, outside ids 1..{n_atoms}")
+        k = b - 1
+    else:
+        if len(ids) != n_atoms:
+            raise ValueError(f"{len(ids)} ids for {n_atoms} atoms")
+        k = runfolder.index_of(np.asarray(ids), b, "bonds")
+    return components(k, n_atoms)
+
+
+def components(bond_idx: np.ndarray, n_atoms: int) -> tuple[int, np.ndarray]:
+    """Connected components of ``n_atoms`` atoms bonded by the index pairs ``bond_idx`` (M, 2),
+    isolated atoms included: (number, labels by index)."""
+    k = np.asarray(bond_idx, dtype=np.int64).reshape(-1, 2)
+    g = coo_matrix((np.ones(len(k)), (k[:, 0], k[:, 1])), shape=(n_atoms, n_atoms))
     return connected_components(g, directed=False)
+
+
+def bond_indices(cols, rows, ids: np.ndarray, where="contacts.dump") -> np.ndarray:
+    """(M, 2) atom indices (into the sorted ids ``ids``) of the pairs in contact of one
+    contacts.dump frame; a pair naming an atom that ``ids`` lacks is an AnalysisError at ``where``."""
+    return runfolder.index_of(ids, bonds(cols, rows), where, "names atom")
 
 
 def fragmentation_ratio(n_agg: int, n_p: int) -> float:
@@ -68,36 +78,53 @@ def fragmentation_ratio(n_agg: int, n_p: int) -> float:
 
 
 def run_history(run_dir, n_atoms=None):
-    """[(step, N_agg)] over all frames of a run folder's contacts.dump."""
-    run_dir = Path(run_dir)
-    if n_atoms is None:
-        import json
+    """[(step, N_agg)] over all frames of a run folder's contacts.dump.  The atoms (count and
+    ids) are atoms.dump's first frame's, the folder checked by :func:`runfolder.load_run`;
+    ``n_atoms``, if given, must be that count (a check, not a source)."""
+    return history(runfolder.load_run(run_dir), n_atoms)
 
-        n_atoms = json.loads((run_dir / "summary.json").read_text())["natoms"]
-    return [(step, n_clusters(bonds(c, r), n_atoms)[0]) for step, c, r in read_local_dump(run_dir / "contacts.dump")]
+
+def history(folder, n_atoms=None):
+    """[(step, N_agg)] of a checked :class:`runfolder.RunFolder`."""
+    n, ids = folder.n_atoms, folder.ids
+    if n_atoms is not None and int(n_atoms) != n:
+        raise runfolder.AnalysisError(folder.atoms.path, f"holds {n} atoms, the caller said {n_atoms}",
+                                      "leave n_atoms out: the atoms are the dumps'")
+    where = folder.contacts.path
+    out = []
+    for step, c, r in folder.contacts.frames():
+        out.append((step, components(bond_indices(c, r, ids, f"{where} (step {step})"), n)[0]))
+    return out
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("runs", nargs="+")
-    p.add_argument("--csv", default=None, help="write the table to this CSV file")
-    args = p.parse_args(argv)
-    rows = []
-    for r in args.runs:
-        import json
+    from . import cli
 
-        s = json.loads((Path(r) / "summary.json").read_text())
-        hist = run_history(r, s["natoms"])
+    p = cli.parser(__doc__, "clusters.py")
+    p.add_argument("runs", nargs="+", metavar="RUN", help="run folders of driver/run.py")
+    p.add_argument("--csv", default=None, help="write the table to this CSV file")
+    return cli.guarded(p, argv, _main)
+
+
+def _main(args):
+    from . import cli
+    from ..results_table import write_csv
+
+    folders = [runfolder.load_run(r) for r in args.runs]        # every folder checked before any work
+    if args.csv:
+        cli.check_output(args.csv, "--csv", inputs=folders)
+    rows = []
+    for r, f in zip(args.runs, folders):
+        hist = history(f)
         n_final = hist[-1][1]
-        rows.append(dict(run=r, vim=s["variables"].get("vim"), rot=s["variables"].get("rot"),
+        v = f.variables
+        rows.append(dict(run=r, vim=v.get("vim"), rot=v.get("rot"),
                          n_agg_max=max(h[1] for h in hist), n_agg=n_final,
-                         theta_fr=fragmentation_ratio(n_final, s["natoms"])))
+                         theta_fr=fragmentation_ratio(n_final, f.n_atoms)))
     print(f"{'run':40s} {'vim':>6} {'rot':>4} {'Nagg,max':>9} {'Nagg':>5} {'Theta_fr':>9}")
     for row in rows:
-        print(f"{str(row['run'])[-40:]:40s} {row['vim']:>6} {row['rot']:>4} {row['n_agg_max']:9d} {row['n_agg']:5d} {row['theta_fr']:9.3f}")
+        print(f"{str(row['run'])[-40:]:40s} {str(row['vim']):>6} {str(row['rot']):>4} {row['n_agg_max']:9d} "
+              f"{row['n_agg']:5d} {row['theta_fr']:9.3f}")
     if args.csv:
-        from ..sweep import write_csv
-
         write_csv(args.csv, rows)
     return 0
-
