@@ -334,7 +334,9 @@ potential equal direct node sums to 1e-9) and the exact reference solution. `bem
 and `bem.direct_field` (point-charge field sums for users and verification) are kept."""
 
 
-def build(out: Path, quick: bool) -> str:
+def build(out: Path, quick: bool, tables: dict | None = None) -> str:
+    """Write accuracy_report.md and its PNGs into ``out``; return the report's text.  ``tables``
+    (a dict), if given, receives the rows of every table by name, unformatted (for checks)."""
     import extreme_cases
 
     import os
@@ -423,6 +425,10 @@ def build(out: Path, quick: bool) -> str:
           "## Stiff and extreme cases", "", ext_text, ""]
     text = "\n".join(md)
     (out / "accuracy_report.md").write_text(text)
+    if tables is not None:
+        tables.update(resolution=res_rows, tolerance=tol_rows, agglomerate=agg_rows, method=meth_rows,
+                      treecode=tree_rows, octree=oct_rows, impact_resolution=imp_rows, interval=int_rows,
+                      energy=energy_rows)
     return text
 
 

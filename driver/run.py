@@ -75,7 +75,15 @@ def parse(argv):
     return args
 
 
+def _warning_line(message, category, filename, lineno, file=None, line=None):
+    """A warning on one line, ``warning: ...`` (no source line, no file position)."""
+    print(f"warning: {message}", file=sys.stderr if file is None else file, flush=True)
+
+
 def main(argv=None) -> int:
+    import warnings
+
+    warnings.showwarning = _warning_line
     try:
         args = parse(argv if argv is not None else sys.argv[1:])
     except SystemExit as exc:

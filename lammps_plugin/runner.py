@@ -127,9 +127,12 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
     checkpoint = None
     if deck is None and not resume:
         raise DeckError("deck: no deck given")
+    if out_dir is not None:
+        RunFolder.refuse_if_live(Path(out_dir))
     if resume:
         if out_dir is None or not (Path(out_dir) / "checkpoint.json").exists():
-            raise DeckError(f"resume: no checkpoint.json in {out_dir}; run with checkpoint_every > 0 first")
+            raise DeckError(f"resume: no checkpoint.json in {out_dir} (the run wrote none: it was started "
+                            "with --checkpoint-every 0, or killed before its first checkpoint)")
         done = Path(out_dir) / "summary.json"
         if done.exists() and json.loads(done.read_text()).get("status") == "ok":
             raise DeckError(f"resume: the run in {out_dir} has finished (summary.json); nothing to resume")
@@ -163,6 +166,8 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
         if name in RANGES or name in accepted:
             check_value(name, raw)
 
+    if "data" in accepted and not resume:
+        _check_data(variables, values, accepted)
     plugin = _resolve_contact(variables, values, accepted, verbose=progress)
     _resolve_radii(variables, values, accepted)
 
@@ -173,9 +178,6 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
         eta_pp, eta_pw = calibrated_damping(params)
         variables["eta_pp"], variables["eta_pw"] = f"{eta_pp:.6g}", f"{eta_pw:.6g}"
         values.update(eta_pp=variables["eta_pp"], eta_pw=variables["eta_pw"])
-
-    if "data" in accepted and not resume:
-        _check_data(variables, values, accepted)
 
     folder = RunFolder.claim(Path(out_dir) if out_dir else _new_run_dir(deck.stem), resume)
     stop = StopRequest()
@@ -270,6 +272,7 @@ class RunFolder:
         if path.exists() and not path.is_dir():
             raise DeckError(f"out: {path} is a file, not a folder; give --out a new folder")
         created = not path.exists()
+        cls.refuse_if_live(path)
         if not resume and not created:
             entries = sorted(p.name for p in path.iterdir())
             if entries:
@@ -283,6 +286,15 @@ class RunFolder:
         folder = cls(path, created)
         folder._acquire()
         return folder
+
+    @classmethod
+    def refuse_if_live(cls, path: Path) -> None:
+        """A run alive in ``path`` (its lock held) says so before anything else is checked."""
+        if (Path(path) / cls.LOCK).exists():
+            probe = cls(Path(os.path.abspath(path)), False)
+            probe._acquire()
+            probe._lock.close()
+            probe._lock = None
 
     def _acquire(self):
         import fcntl
@@ -300,11 +312,11 @@ class RunFolder:
             fh.close()
             raise DeckError(f"out: another run is writing into {self.path}"
                             + (f" (pid {who})" if who else "") + "; wait for it to end, or choose another --out") from None
+        self._lock = fh
         fh.seek(0)
         fh.truncate()
         fh.write(str(os.getpid()))
         fh.flush()
-        self._lock = fh
 
     def release(self):
         if self._lock is not None:

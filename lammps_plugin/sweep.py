@@ -361,11 +361,11 @@ def select(jobs: list[dict], spec: dict, only: dict | None) -> list[dict]:
         elif axis in spec["grid"]:
             listed = spec["grid"][axis]
         else:
-            raise ValueError(f"--only: {axis!r} is not an axis of the sweep; allowed: case, "
+            raise SweepError(f"--only: {axis!r} is not an axis of the sweep; allowed: case, "
                              + ", ".join(sorted(spec["grid"])))
         bad = [v for v in values if not any(_same_value(v, x) for x in listed)]
         if bad:
-            raise ValueError(f"--only: {axis} = {bad[0]} is not in the sweep; allowed: "
+            raise SweepError(f"--only: {axis} = {bad[0]} is not in the sweep; allowed: "
                              + ", ".join(str(x) for x in listed))
 
     def keep(job):
@@ -380,28 +380,213 @@ def select(jobs: list[dict], spec: dict, only: dict | None) -> list[dict]:
     return [j for j in jobs if keep(j)]
 
 
-def run_one(deck: str, out: str, job: dict) -> dict:
-    """Run one job unless finished; return its row of results (used locally and on Dask):
-    the job's variables, the statistics of :class:`ImpactStats`, cost, and under the key
-    ``"_series"`` the exact N_agg(t) series (:meth:`ImpactStats.series`)."""
-    from .postprocess import impact_stats
+# ---------------------------------------------------------------------------------------------
+# run folders: what the sweep made, and nothing else, it may remove
+
+#: the files a run writes into its folder (lammps_plugin.runner, the decks' dumps): a ``.partial``
+#: folder holding anything else holds something of the user's and is never removed
+RUN_FILES = ("log*.lammps", "log.cite", "*.dump", "summary.json", "summary.json.tmp", "FAILED", "run.lock",
+             "checkpoint.json", "checkpoint.json.tmp", "checkpoint*.restart", "bem_state*.npz")
+
+
+def _partial(folder: Path) -> Path:
+    return folder.with_name(folder.name + ".partial")
+
+
+def _claim(folder: Path) -> Path:
+    """The sweep's claim on ``<folder>.partial``: written (and locked while the run lives)
+    before run_deck creates the folder."""
+    return folder.with_name(folder.name + ".partial.claim")
+
+
+def _claim_holder(claim: Path) -> str | None:
+    """Who holds the lock on a claim (a live run), or None."""
+    try:
+        fh = open(claim, "r")
+    except OSError:
+        return None
+    with fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            try:
+                who = json.loads(fh.read() or "{}").get("pid")
+            except ValueError:
+                who = None
+            return f"process {who}" if who else "another process"
+        fcntl.flock(fh, fcntl.LOCK_UN)
+    return None
+
+
+def _partial_fault(folder: Path, holding_claim: bool = False) -> str | None:
+    """Why ``<folder>.partial`` (a run cut short) may not be removed to redo the run, or None:
+    it must carry the sweep's claim, no live process may hold that claim, and it may hold only
+    a run's own files (:data:`RUN_FILES`)."""
+    part, claim = _partial(folder), _claim(folder)
+    if not part.exists() and not part.is_symlink():
+        return None
+    if part.is_symlink() or not part.is_dir():
+        return f"run folder {part} is not a folder the sweep made; move it away (the sweep removes only what it made)"
+    if not claim.exists():
+        return (f"run folder {part} exists but carries no claim of this sweep ({claim.name}): not made by it; "
+                "move it away (the sweep removes only what it made)")
+    who = None if holding_claim else _claim_holder(claim)
+    if who:
+        return f"run folder {part} is being written by {who} (another sweep); wait for it to end or give this sweep another out"
+    foreign = sorted(p.name for p in part.iterdir()
+                     if p.is_symlink() or not p.is_file() or not any(fnmatch.fnmatch(p.name, f) for f in RUN_FILES))
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (f", ... ({len(foreign)})" if len(foreign) > 3 else "")
+        return (f"run folder {part} holds {shown}, which a run does not write; move it away or remove those "
+                "(the sweep removes only what it made)")
+    return None
+
+
+def _folder_fault(folder: Path, job: dict, defaults: dict, deck: Path) -> tuple[str, str] | None:
+    """None if ``folder`` holds this job's finished run; else ("foreign", why) for a folder
+    that is not a finished run, or ("changed", why) for a run with other variables."""
+    if folder.is_symlink() or not folder.is_dir():
+        return "foreign", f"run folder {folder} is not a folder; move it away (the sweep never overwrites it)"
+    s = folder / "summary.json"
+    try:
+        summary = json.loads(s.read_text())
+        status = summary.get("status", "?")
+    except FileNotFoundError:
+        return "foreign", (f"run folder {folder} exists but holds no summary.json: not a finished run of this sweep; "
+                           "move it away or give the sweep another out (the sweep never removes what it did not make)")
+    except (OSError, ValueError, AttributeError):
+        return "foreign", f"run folder {folder}: its summary.json cannot be read; move the folder away"
+    if status != "ok":
+        return "foreign", (f"run folder {folder} holds a run whose status is {status!r}, not a finished run of this "
+                           "sweep; move it away")
+    ran = Path(str(summary.get("deck", ""))).name
+    if ran != deck.name:
+        return "changed", (f"run folder {folder}: run {job['name']} was run with deck {ran}, the sweep file says "
+                           f"{deck.name}")
+    diff = changed(job["variables"], summary.get("variables", {}), defaults, summary.get("overrides", {}))
+    if diff:
+        k, old, says = diff
+        return "changed", f"run folder {folder}: run {job['name']} was run with {k} = {old}, the sweep file {says}"
+    return None
+
+
+def locate(out, job: dict, defaults: dict, deck, rerun_changed: bool = False) -> tuple[str, Path]:
+    """Where a job's run is: ``("done", folder)`` for its finished run (``<out>/<name>``, or a
+    rerun ``<name>.rerun<k>``), else ``("new", folder)`` for the folder to run it into.
+    Refused (:class:`SweepError`): a folder in the way that is not a finished run of the sweep,
+    a finished run with other variables (unless ``rerun_changed``: a new ``.rerun<k>`` folder,
+    the old one kept), or a ``.partial`` folder the sweep may not remove (:func:`_partial_fault`)."""
+    out, deck = Path(out), Path(deck)
+    first, k = None, 1
+    while True:
+        folder = out / (job["name"] if k == 1 else f"{job['name']}.rerun{k}")
+        if not folder.exists() and not folder.is_symlink():
+            break
+        fault = _folder_fault(folder, job, defaults, deck)
+        if fault is None:
+            return "done", folder
+        kind, why = fault
+        if kind == "foreign":
+            raise SweepError(why)
+        first = first or why
+        k += 1
+    if first and not rerun_changed:
+        raise SweepError(f"{first}; pass --rerun-changed to run it again into a new folder (that one is kept), "
+                         "or give the sweep another out")
+    why = _partial_fault(folder)
+    if why:
+        raise SweepError(why)
+    return "new", folder
+
+
+def _free(path: Path) -> Path:
+    """``path``, or ``path2``, ``path3``, ... : the first that does not exist."""
+    k = 1
+    while True:
+        p = path if k == 1 else path.with_name(f"{path.name}{k}")
+        if not p.exists() and not p.is_symlink():
+            return p
+        k += 1
+
+
+def _keep_failed(folder: Path, left) -> Path | None:
+    """Move what a failed run left (its ``.partial`` folder, or the ``.partial.failed`` one of
+    an older runner) to ``<folder>.failed`` (``.failed2``, ...: none replaced); return where it is."""
+    for src in [Path(left)] if left else [_partial(folder), folder.with_name(folder.name + ".partial.failed")]:
+        if src.is_dir() and src.parent == folder.parent and src.name.startswith(folder.name + ".partial"):
+            dst = _free(folder.with_name(folder.name + ".failed"))
+            try:
+                os.rename(src, dst)
+                return dst
+            except OSError:
+                return src
+    return None
+
+
+def _run_into(deck: Path, job: dict, folder: Path) -> dict | None:
+    """Run a job into ``<folder>.partial`` under the sweep's claim and rename it ``folder``; a
+    failed run's row (its folder kept as ``<folder>.failed``), or None when it finished."""
     from .runner import run_deck
 
-    final = Path(out) / job["name"]
-    if not (final / "summary.json").exists():
-        partial = final.with_name(final.name + ".partial")
-        if partial.exists():
-            shutil.rmtree(partial)
-        if final.exists():
-            shutil.rmtree(final)
+    part, claim = _partial(folder), _claim(folder)
+    if (part.exists() or part.is_symlink()) and not claim.exists():   # before a claim is written: never ours
+        raise SweepError(_partial_fault(folder) or f"run folder {part} exists; move it away")
+    fh = open(claim, "a+")
+    try:
         try:
-            run_deck(Path(deck), job["variables"], partial, progress=False, checkpoint_every=0)
-        except Exception as exc:  # never counted: a row that says so (its folder is <name>.partial.failed)
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise SweepError(f"run folder {part} is being written by another process (another sweep); wait for it "
+                             "to end or give this sweep another out") from None
+        why = _partial_fault(folder, holding_claim=True)
+        if why:
+            raise SweepError(why)
+        fh.seek(0)
+        fh.truncate()
+        fh.write(json.dumps({"made_by": "lammps_plugin.sweep", "run": job["name"], "pid": os.getpid(),
+                             "started": time.strftime("%Y-%m-%dT%H:%M:%S")}))
+        fh.flush()
+        if part.exists():          # a run cut short (killed, interrupted): the sweep's own, redone
+            shutil.rmtree(part)
+        legacy = folder.with_name(folder.name + ".partial.failed")
+        if legacy.is_dir():        # an older runner replaced this name on every failure: keep it
+            os.rename(legacy, _free(folder.with_name(folder.name + ".failed")))
+        try:
+            run_deck(deck, job["variables"], part, progress=False, checkpoint_every=0)
+        except Exception as exc:
+            if type(exc).__name__ == "RunInterrupted":     # Ctrl-C / SIGTERM: not a failure, not recorded
+                raise
+            where = _keep_failed(folder, getattr(exc, "run_dir", part))
+            if not part.exists():
+                claim.unlink(missing_ok=True)
             return {"case": job["case"], "name": job["name"], "status": "failed",
-                    "error": f"{type(exc).__name__}: {exc}", **job["variables"]}
-        partial.rename(final)
-    st = impact_stats.ImpactStats(final).run()
-    row = {"case": job["case"], "name": job["name"], "status": "ok", **job["variables"], **st.results}
+                    "error": f"{type(exc).__name__}: {exc}", **job["variables"], "run": str(where or "")}
+        if folder.exists() or folder.is_symlink():
+            raise SweepError(f"run folder {folder} appeared while its run was written to {part.name}; "
+                             f"the finished run stays in {part.name}")
+        os.rename(part, folder)
+        claim.unlink(missing_ok=True)
+        return None
+    finally:
+        fh.close()
+
+
+def run_one(deck: str, out: str, job: dict, rerun_changed: bool = False) -> dict:
+    """Run one job unless finished; return its row of results (used locally and on Dask):
+    the job's variables, the statistics of :class:`ImpactStats`, cost, and under the key
+    ``"_series"`` the exact N_agg(t) series (:meth:`ImpactStats.series`).  Where the run goes
+    and what is refused: :func:`locate`; a failed run's row has ``status`` failed, the
+    ``error`` and, under ``run``, its folder (empty when bad input stopped it before one)."""
+    from .postprocess import impact_stats
+    from .runner import deck_variables
+
+    state, final = locate(out, job, deck_variables(Path(deck)), deck, rerun_changed)
+    if state == "new":
+        failed = _run_into(Path(deck), job, final)
+        if failed:
+            return failed
+    st = impact_stats.ImpactStats.from_run(final).run()
+    row = {"case": job["case"], "name": job["name"], "status": "ok", **job["variables"], **st.row()}
     row.update(wall_time_s=st.summary["wall_time_s"], steps=st.summary["steps"],
                n_bem_updates=st.summary.get("n_bem_updates", 0), _series=st.series(), _fn=st.fn_over_fc)
     return row
@@ -456,50 +641,53 @@ def aggregate(rows: list[dict]) -> list[dict]:
     return out
 
 
-def write_csv(path, rows: list[dict]):
-    """Rows (dicts) to CSV, columns = union of keys in first-seen order (also used by analysis/)."""
-    with open(path, "w", newline="") as fh:
-        fields = list(dict.fromkeys(k for r in rows for k in r))
-        w = csv.DictWriter(fh, fieldnames=fields)
-        w.writeheader()
-        w.writerows(rows)
-
-
-def validate(spec: dict) -> list[dict]:
+def validate(spec: dict, source=None) -> list[dict]:
     """Check a sweep description before anything runs; return its jobs (:func:`expand`).
 
-    Raises ValueError with one line naming the problem: a missing key, a deck that does not
-    exist, a variable the deck does not accept (a typo), an axis of the grid with no values,
-    or a run's value out of its allowed range (:mod:`lammps_plugin.deck_ranges`)."""
+    Raises :class:`SweepError` with one line ``sweep file <source>: <key>: <fault>; allowed:
+    ...``: the shape (:func:`check_schema`: unknown or missing keys, wrong types, duplicate
+    grid values, a variable both set and swept, a case name that makes ambiguous run names),
+    a deck that does not exist, a variable the deck does not accept (a typo), or a value out
+    of its allowed range (:mod:`lammps_plugin.deck_ranges`), each named where the file sets it
+    (``fixed.<name>``, ``cases.<case>.<name>``, ``grid.<name>``)."""
     from .deck_ranges import problem
     from .runner import deck_variables
 
-    if not isinstance(spec, dict):
-        raise ValueError("sweep file: the top level must be an object with deck, out, cases, grid")
-    jobs = expand(spec)
-    deck = Path(spec["deck"]) if Path(spec["deck"]).is_absolute() else ROOT / spec["deck"]
-    if not deck.exists():
-        raise ValueError(f"sweep file: deck {spec['deck']} does not exist ({deck})")
-    if not isinstance(spec["cases"], dict) or not spec["cases"]:
-        raise ValueError("sweep file: 'cases' must name at least one case, e.g. {\"neutral\": {\"charged\": 0}}")
-    for axis, values in spec["grid"].items():
-        if not isinstance(values, list) or not values:
-            raise ValueError(f"sweep file: grid axis {axis!r} has no values (a list of at least one)")
-    for key in ("table", "series", "forces"):
-        if key in spec and not (isinstance(spec[key], str) and spec[key].strip()):
-            raise ValueError(f"sweep file: {key!r} must be a path (a string), got {spec[key]!r}")
-    if "order" in spec and not (isinstance(spec["order"], list) and all(isinstance(a, str) for a in spec["order"])):
-        raise ValueError(f"sweep file: 'order' must be a list of axis names, got {spec['order']!r}")
-    accepted = deck_variables(deck)
+    check_schema(spec, source)
+    deck = _deck_path(spec)
+    if not deck.is_file():
+        raise _fault(source, "deck", f"{spec['deck']} " + ("is a folder" if deck.is_dir() else "does not exist")
+                     + f" ({deck})", "a deck file, relative to the repository root or absolute")
+    for key in ("out", "series", "forces"):
+        if key in spec and _resolve(spec[key]).exists() and not _resolve(spec[key]).is_dir():
+            raise _fault(source, key, f"{spec[key]} is a file ({_resolve(spec[key])})",
+                         "a folder, relative to the repository root or absolute")
+    try:
+        accepted = deck_variables(deck)
+    except (OSError, ValueError) as exc:
+        raise _fault(source, "deck", f"{spec['deck']} cannot be read ({exc})", "a LAMMPS deck") from None
+    settable = sorted(set(accepted) - {"inputs", "resume"})
+    where = [(f"fixed.{k}", k, v) for k, v in spec.get("fixed", {}).items()]
+    where += [(f"cases.{c}.{k}", k, v) for c, cv in spec["cases"].items() for k, v in cv.items()]
+    where += [(f"grid.{k}", k, v) for k, vals in spec["grid"].items() for v in vals]
+    for key, name, raw in where:
+        if name in ("inputs", "resume"):
+            raise _fault(source, key, f"{name} is set by the driver, not by a sweep", ", ".join(settable))
+        if name not in accepted:
+            near = difflib.get_close_matches(name, settable, n=1)
+            raise _fault(source, key, f"not a variable of deck {deck.name}"
+                         + (f" (did you mean {near[0]!r}?)" if near else ""), ", ".join(settable))
+        msg = problem(name, raw)
+        if msg:   # "<name>: <fault>; allowed: <range>", named here where the file sets it
+            fault, _, allowed = (msg[len(name) + 2:] if msg.startswith(name + ": ") else msg).partition("; allowed: ")
+            raise _fault(source, key, fault, allowed or "see lammps_plugin/deck_ranges.py")
+    jobs = expand(spec, accepted)
+    seen = {}
     for j in jobs:
-        unknown = sorted(set(j["variables"]) - set(accepted) - {"inputs"})
-        if unknown:
-            raise ValueError(f"sweep file: unknown variable(s) {unknown} for deck {deck.name} (run {j['name']}); "
-                             f"it accepts: {', '.join(sorted(accepted))}")
-        for name, raw in j["variables"].items():
-            msg = problem(name, raw)
-            if msg:
-                raise ValueError(f"sweep file: run {j['name']}: {msg}")
+        if j["name"] in seen:
+            raise _fault(source, "grid", f"runs {seen[j['name']]} and {j['variables']} would share the run name "
+                         f"{j['name']}", "grid values whose names differ")
+        seen[j["name"]] = j["variables"]
     return jobs
 
 
@@ -511,75 +699,231 @@ def _write_series(folder: Path, name: str, series: dict) -> None:
 
 
 def _resolve(path) -> Path:
+    """A path of a sweep file (deck, out, table, series, forces): relative to the repository root."""
     return Path(path) if Path(path).is_absolute() else ROOT / path
+
+
+def read_results_table(path) -> dict:
+    """:func:`read_table`, refusing in one line what is not a results table of a sweep (the
+    sweep would overwrite it): a folder, not UTF-8, no ``name`` column."""
+    import csv
+
+    path = Path(path)
+    allowed = "a results table (CSV with a name column) written by a sweep, or a new file"
+    if path.exists() and not path.is_file():
+        raise SweepError(f"results table {path}: is a folder, not a file; allowed: {allowed}")
+    try:
+        return read_table(path)
+    except UnicodeDecodeError:
+        raise SweepError(f"results table {path}: not UTF-8 text; allowed: {allowed}") from None
+    except (KeyError, csv.Error):
+        raise SweepError(f"results table {path}: not a results table (no name column); allowed: {allowed}") from None
+    except OSError as exc:
+        raise SweepError(f"results table {path}: {exc.strerror or exc}; allowed: {allowed}") from None
+
+
+def _check_writable_folder(path: Path, what: str) -> None:
+    parent = path.parent
+    if not parent.is_dir():
+        raise SweepError(f"{what} {path}: its folder {parent} does not exist; allowed: a file in an existing folder "
+                         "(create the folder first: a mistyped one would start the study afresh)")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise SweepError(f"{what} {path}: its folder {parent} is not writable; allowed: a file in a writable folder")
+
+
+#: what the sweep writes into ``out`` besides run folders, with the first column of each:
+#: an existing file of that name with another header is not the sweep's and is refused
+_OUT_TABLES = {"results.csv": "case", "theta_fr.csv": "vim"}
+
+
+class Plan(dict):
+    """What a sweep would do now (:func:`prepare`): ``jobs`` (all), ``left`` (not in the
+    table), ``todo`` (to run, after ``only`` and ``limit``), ``where`` ({name: (state,
+    folder)} for ``todo``: "done" or "new", :func:`locate`), ``table`` (Path or None),
+    ``recorded`` (the jobs the table holds, or whose finished folders exist), ``deck``,
+    ``out``, ``defaults`` (the deck's variables)."""
+
+    __getattr__ = dict.__getitem__
+
+
+def prepare(spec: dict, source=None, table=None, retry_failed: bool = False, only: dict | None = None,
+            limit: int | None = None, rerun_changed: bool = False) -> Plan:
+    """Check everything a sweep needs before anything runs (:func:`validate`, the results
+    table, ``only``, the run folders and ``out``'s tables) and say what it would run; every
+    refusal is one :class:`SweepError` line.  ``table``: a path relative to the repository
+    root unless absolute (driver/sweep.py passes ``--table`` made absolute from the working
+    directory); default: the sweep file's ``"table"`` key."""
+    from .runner import deck_variables
+
+    jobs = validate(spec, source)
+    deck = _deck_path(spec).resolve()
+    defaults = deck_variables(deck)
+    out = _resolve(spec["out"])
+    table = table or spec.get("table")
+    tpath = _resolve(table) if table else None
+    if tpath is not None:
+        _check_writable_folder(tpath, "results table")
+        done = read_results_table(tpath)
+        left = pending(jobs, done, retry_failed, defaults, tpath)
+    else:
+        done, left = {}, jobs
+    todo = select(left, spec, only)
+    if limit is not None:
+        if limit < 0:
+            raise SweepError(f"--limit: {limit}; allowed: >= 0")
+        todo = todo[:limit]
+    for name, first in _OUT_TABLES.items():
+        f = out / name
+        if f.exists() or f.is_symlink():
+            try:
+                with open(f, encoding="utf-8", newline="") as fh:
+                    head = fh.readline().strip()
+            except (OSError, UnicodeDecodeError):
+                head = "?"
+            if f.is_symlink() or not f.is_file() or (head and not head.startswith(first + ",")):
+                raise SweepError(f"out: {f} is not a table this sweep wrote (the sweep rewrites it); move it away "
+                                 "or give the sweep another out")
+    where = {j["name"]: locate(out, j, defaults, deck, rerun_changed) for j in todo}
+    names = {j["name"] for j in jobs}
+    recorded = len(names & set(done)) if tpath is not None else sum(1 for s, _ in where.values() if s == "done")
+    return Plan(jobs=jobs, left=left, todo=todo, where=where, table=tpath, recorded=recorded, deck=deck, out=out,
+                defaults=defaults)
+
+
+def _ignore_sigint():
+    """Pool workers leave Ctrl-C to the sweep (which stops them), so that none prints a traceback."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_pool(ex) -> None:
+    """Cancel what has not started and stop the workers (SIGTERM, then SIGKILL after 3 s):
+    the runs in flight are discarded (they were in ``.partial`` folders)."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    deadline = time.monotonic() + 3.0
+    for p in procs:
+        p.join(max(0.0, deadline - time.monotonic()))
+    for p in procs:
+        if p.is_alive():
+            p.kill()
+            p.join(1.0)
+
+
+class _Deferred:
+    """SIGINT and SIGTERM held back while a row is written (a table is never half updated)."""
+
+    SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+    def __enter__(self):
+        signal.pthread_sigmask(signal.SIG_BLOCK, self.SIGNALS)
+
+    def __exit__(self, *exc):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, self.SIGNALS)
+        return False
 
 
 def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progress: bool = True,
               table: str | None = None, retry_failed: bool = False, limit: int | None = None,
-              only: dict | None = None):
+              only: dict | None = None, rerun_changed: bool = False, source=None):
     """Run (or finish) a sweep; return (rows, aggregate).
 
     With a results table (``table`` argument or the sweep file's ``"table"`` key, a CSV path
-    relative to the repository root, meant to be committed), every finished run's row is
-    written to it at once (atomically) and its exact N_agg(t) series to the ``"series"``
-    folder; runs found in the table are skipped, so a study resumes across sessions from
-    what is committed even when the run folders are gone.  ``limit``: run at most this
-    many of the pending runs; ``only``: run only the jobs :func:`select` keeps."""
+    relative to the repository root, meant to be committed, in an existing folder), every
+    finished run's row is written to it at once (atomically) and its exact N_agg(t) series to
+    the ``"series"`` folder; runs found in the table are skipped, so a study resumes across
+    sessions from what is committed even when the run folders are gone.  ``limit``: run at
+    most this many of the pending runs; ``only``: run only the jobs :func:`select` keeps;
+    ``rerun_changed``: a finished run folder with other variables than its job is kept and the
+    run redone into a new folder (else refused, :func:`locate`).  Everything is checked first
+    (:func:`prepare`, :class:`SweepError`).  Ctrl-C or SIGTERM stops the workers within a few
+    seconds and raises :class:`SweepInterrupted`: the finished runs stay recorded, the runs in
+    flight are discarded."""
     from tqdm import tqdm
 
-    jobs = validate(spec)
-    deck = str(_resolve(spec["deck"]).resolve())
-    out = _resolve(spec["out"])
-    out.mkdir(parents=True, exist_ok=True)
-    table = table or spec.get("table")
+    plan = prepare(spec, source, table, retry_failed, only, limit, rerun_changed)
+    jobs, todo, out, path = plan.jobs, plan.todo, plan.out, plan.table
+    deck = str(plan.deck)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SweepError(f"out: cannot create {out}: {exc.strerror}") from None
     series_dir = _resolve(spec["series"]) if spec.get("series") else None
     forces_dir = _resolve(spec["forces"]) if spec.get("forces") else None
-    done = read_table(_resolve(table)) if table else {}
-    todo = select(pending(jobs, done, retry_failed) if table else jobs, spec, only)
-    if limit is not None:
-        todo = todo[:max(0, limit)]
+    done = read_results_table(path) if path is not None else {}
     rows = {}
     order = {j["name"]: k for k, j in enumerate(jobs)}
+    names = {j["name"] for j in jobs}
+    recorded = lambda: (len(names & set(done)) if path is not None  # noqa: E731
+                        else plan.recorded + sum(1 for n in rows if plan.where.get(n, ("",))[0] != "done"))
 
     def finished(row):
         series, fn = row.pop("_series", None), row.pop("_fn", None)
-        rows[row["name"]] = row
-        if table:
+        with _Deferred():
+            rows[row["name"]] = row
+            if path is None:
+                return
             if series is not None and series_dir is not None:
                 _write_series(series_dir, row["name"], series)
             if fn is not None and forces_dir is not None:   # F_n/F_C of every final contact (Fig. 9)
                 forces_dir.mkdir(parents=True, exist_ok=True)
                 np.savetxt(forces_dir / f"{row['name']}.csv", np.sort(fn), fmt="%.6g", header="fn_over_fc",
                            comments="")
-            path = _resolve(table)
-            path.parent.mkdir(parents=True, exist_ok=True)
             # read-merge-write under a lock: another sweep writing the same table loses nothing
-            with open(path.with_suffix(".lock"), "w") as lock:
+            with open(path.with_name(path.name + ".lock"), "a") as lock:
                 fcntl.flock(lock, fcntl.LOCK_EX)
-                done.update(read_table(path))
+                done.update(read_results_table(path))
                 done[row["name"]] = row
-                write_csv(path.with_suffix(".tmp"), sorted(done.values(), key=lambda r: order.get(r["name"], 1 << 30)))
-                path.with_suffix(".tmp").replace(path)
+                write_csv(path, sorted(done.values(), key=lambda r: order.get(r["name"], 1 << 30)))
 
-    if scheduler:
-        from dask.distributed import Client, LocalCluster, as_completed
+    def failed_row(job, exc):
+        """A run whose worker raised (analysis of a finished run, or a folder refused late)."""
+        folder = plan.where.get(job["name"], (None, None))[1]
+        return {"case": job["case"], "name": job["name"], "status": "failed", "error": f"{type(exc).__name__}: {exc}",
+                **job["variables"], "run": str(folder) if folder is not None and folder.exists() else ""}
 
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1) if scheduler == "local" else None
-        with Client(cluster if cluster else scheduler) as client:
-            futures = client.map(run_one, [deck] * len(todo), [str(out)] * len(todo), todo, pure=False)
-            for fut in tqdm(as_completed(futures), total=len(todo), desc="runs", disable=not progress):
-                finished(fut.result())
-        if cluster:
-            cluster.close()
-    else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+    old_term = None
+    if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):   # SIGTERM stops a sweep as Ctrl-C does
+        def _term(signum, frame):
+            raise KeyboardInterrupt
+        try:
+            old_term = signal.signal(signal.SIGTERM, _term)
+        except ValueError:   # not the main thread
+            old_term = None
+    try:
+        if scheduler and todo:
+            _run_dask(scheduler, workers, deck, out, todo, rerun_changed, progress, finished, failed_row, recorded)
+        elif todo:
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+            from concurrent.futures.process import BrokenProcessPool
 
-        with ProcessPoolExecutor(max(1, workers)) as ex:
-            futures = [ex.submit(run_one, deck, str(out), j) for j in todo]
-            for fut in tqdm(as_completed(futures), total=len(todo), desc="runs", disable=not progress):
-                finished(fut.result())
-    if table:   # the whole study so far: this session's runs and the table's earlier ones
-        names = {j["name"] for j in jobs}
+            ex = ProcessPoolExecutor(max(1, workers), initializer=_ignore_sigint)
+            try:
+                futures = {ex.submit(run_one, deck, str(out), j, rerun_changed): j for j in todo}
+                for fut in tqdm(as_completed(futures), total=len(todo), desc="runs", disable=not progress):
+                    try:
+                        row = fut.result()
+                    except BrokenProcessPool:
+                        busy = [futures[f]["name"] for f in futures if f.running()]
+                        _stop_pool(ex)
+                        raise SweepError("a worker process died abruptly (a crash or out of memory) while running "
+                                         + (", ".join(busy) or "a run") + f"; {recorded()} runs recorded; rerun the "
+                                         "same command to continue (with --workers 1 to see which run)") from None
+                    except Exception as exc:
+                        if type(exc).__name__ == "RunInterrupted":
+                            raise KeyboardInterrupt from None
+                        row = failed_row(futures[fut], exc)
+                    finished(row)
+            except KeyboardInterrupt:
+                _stop_pool(ex)
+                raise SweepInterrupted(recorded()) from None
+            ex.shutdown(wait=True)
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+    if path is not None:   # the whole study so far: this session's runs and the table's earlier ones
         all_rows = [r for n, r in done.items() if n in names]
     else:
         all_rows = [rows[j["name"]] for j in todo if j["name"] in rows]
@@ -590,20 +934,48 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
     return ok, agg
 
 
+def _run_dask(scheduler, workers, deck, out, todo, rerun_changed, progress, finished, failed_row, recorded):
+    """The runs on a ``dask.distributed`` cluster (``local``: a LocalCluster of ``workers``)."""
+    from dask.distributed import Client, LocalCluster, as_completed
+    from tqdm import tqdm
+
+    cluster = None
+    try:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1) if scheduler == "local" else None
+        client = Client(cluster if cluster else scheduler, timeout=20)
+    except (OSError, ValueError, TimeoutError) as exc:
+        if cluster is not None:
+            cluster.close()
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise SweepError(f"--scheduler: cannot connect to {scheduler} ({first}); allowed: local, or the address "
+                         "of a running dask scheduler (tcp://HOST:PORT)") from None
+    futures = {}
+    try:
+        n = len(todo)
+        fl = client.map(run_one, [deck] * n, [str(out)] * n, todo, [rerun_changed] * n, pure=False)
+        futures = dict(zip(fl, todo))
+        for fut in tqdm(as_completed(fl), total=n, desc="runs", disable=not progress):
+            try:
+                row = fut.result()
+            except Exception as exc:
+                if type(exc).__name__ == "RunInterrupted":
+                    raise KeyboardInterrupt from None
+                row = failed_row(futures[fut], exc)
+            finished(row)
+    except KeyboardInterrupt:
+        client.cancel(list(futures))
+        raise SweepInterrupted(recorded()) from None
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 def failed_runs(out) -> list[dict]:
     """Rows of ``results.csv`` whose run failed (status column), for reporting."""
-    path = Path(out) / "results.csv"
-    if not path.exists():
-        return []
-    with open(path) as fh:
-        return [r for r in csv.DictReader(fh) if r.get("status") == "failed"]
+    from .results_table import read_rows
 
-
-def _label(case: str) -> str:
-    """Legend label in the paper's words: 'Neutral', 'kappa_p = 10' for a case named kp10."""
-    if case == "neutral":
-        return "Neutral"
-    return rf"$\kappa_p$ = {case[2:]}" if case.startswith("kp") and case[2:].replace(".", "").isdigit() else case
+    return [r for r in read_rows(Path(out) / "results.csv") if r.get("status") == "failed"]
 
 
 def _case_order(case: str):
@@ -616,99 +988,11 @@ def _case_order(case: str):
         return (2, 0.0, case)
 
 
-def _errorbar_plot(agg, cases, key, ylabel, path, std=True, zero=False, colors=None, err=None):
-    import matplotlib
+def __getattr__(name):
+    """The plots moved to :mod:`lammps_plugin.postprocess.sweep_plots`; ``plot`` is still
+    imported from here by driver/study_report.py."""
+    if name in ("plot", "plot_nagg", "_label", "_errorbar_plot"):
+        from .postprocess import sweep_plots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(4.5, 3.5))
-    for c in cases:
-        sel = [a for a in agg if a["case"] == c]
-        ax.errorbar([a["vim"] for a in sel], [a[f"{key}_mean"] if f"{key}_mean" in a else a[key] for a in sel],
-                    yerr=[a[err] for a in sel] if err else ([a[f"{key}_std"] for a in sel] if std else None),
-                    marker="o", capsize=3, label=_label(c),
-                    color=(colors or {}).get(c))
-    if zero:
-        ax.axhline(0, color="grey", lw=0.8)
-    ax.set_xlabel("$v_{im}$ [m/s]")
-    ax.set_ylabel(ylabel)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
-
-
-def plot(agg: list[dict], out: Path) -> list[Path]:
-    """The paper's Fig. 7(a)/(b) and Fig. 11(a)/(b) from :func:`aggregate`'s rows (error
-    bars: standard deviation over the parallel runs; Fig. 11a without, as in the paper)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out = Path(out)
-    cases = sorted({a["case"] for a in agg}, key=_case_order)
-    charged = [c for c in cases if c != "neutral"]
-    colors = {c: f"C{k}" for k, c in enumerate(cases)}   # one colour per case in every figure
-    paths = [out / n for n in ("fig7a_theta_fr.png", "fig7b_delta_theta_fr.png", "fig11a_f_C.png",
-                               "fig11b_delta_U.png")]
-    _errorbar_plot(agg, cases, "theta_fr", r"$\Theta_{fr}$", paths[0], colors=colors)
-    _errorbar_plot(agg, charged, "delta_theta_fr", r"$\Delta\Theta_{fr} = \Theta_{fr,Neu} - \Theta_{fr,Ch}$",
-                   paths[1], std=False, zero=True, colors=colors, err="delta_theta_fr_sem")   # ± standard error
-    fig, ax = plt.subplots(figsize=(4.5, 3.5))
-    for c in charged:
-        sel = [a for a in agg if a["case"] == c]
-        v = [a["vim"] for a in sel]
-        ax.plot(v, [a["f_C_id_mean"] for a in sel], marker="o", ls="-", color=colors[c], label=f"{_label(c)}: same sign")
-        ax.plot(v, [a["f_C_op_mean"] for a in sel], marker="s", ls="--", color=colors[c],
-                label=f"{_label(c)}: opposite sign")
-    ax.axhline(0, color="grey", lw=0.8)
-    ax.set_xlabel("$v_{im}$ [m/s]")
-    ax.set_ylabel("$f_{C,id}$, $f_{C,op}$")
-    ax.legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(paths[2], dpi=150)
-    plt.close(fig)
-    _errorbar_plot(agg, charged, "dU_over_U0", r"$\Delta U/(2\pi r_p^3\sigma_0^2/\varepsilon_0)$", paths[3],
-                   zero=True, colors=colors)
-    return paths
-
-
-def plot_nagg(out: Path, vim: float, rot: int = 0, charge_seed: int = 1) -> Path | None:
-    """Fig. 6: N_agg(t) of each case at one (v_im, impact point, charge realization)."""
-    import json
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .postprocess import clusters
-
-    out = Path(out)
-    fig, ax = plt.subplots(figsize=(4.8, 3.5))
-    found = False
-    for run in sorted(out.glob("*__*"), key=lambda r: (_case_order(r.name.split("__")[0]), r.name)):
-        if run.name.endswith(".partial") or not (run / "summary.json").exists():
-            continue
-        s = json.loads((run / "summary.json").read_text())
-        v = s["variables"]
-        if float(v.get("vim", -1)) != vim or int(float(v.get("rot", 0))) != rot or \
-                (str(v.get("charged", "0")) != "0" and int(float(v.get("charge_seed", 1))) != charge_seed):
-            continue
-        h = np.array(clusters.run_history(run, s["natoms"]), dtype=float)
-        ax.plot(h[:, 0] * s["dt_s"] * 1e3, h[:, 1], label=_label(run.name.split("__")[0]))
-        found = True
-    if not found:
-        plt.close(fig)
-        return None
-    ax.set_xlabel("t [ms]")
-    ax.set_ylabel("$N_{agg}$")
-    ax.set_title(f"$v_{{im}}$ = {vim:g} m/s", fontsize=9)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = out / f"fig6_nagg_v{vim:g}.png"
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
-    return path
+        return getattr(sweep_plots, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

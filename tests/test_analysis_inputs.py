@@ -43,7 +43,7 @@ def test_summary_that_disagrees_with_the_dumps(good_run, tmp_path):
     s = json.loads((bad / "summary.json").read_text())
     s["natoms"] = 12
     (bad / "summary.json").write_text(json.dumps(s))
-    one_error(analyse(bad), "summary.json says 12 atoms (ids 1..12), atoms.dump holds 50")
+    one_error(analyse(bad), "summary.json: says 12 atoms, atoms.dump holds 50 (ids 1..50)")
 
 
 def test_truncated_contact_dump(good_run, tmp_path):
@@ -51,7 +51,7 @@ def test_truncated_contact_dump(good_run, tmp_path):
     shutil.copytree(good_run[0], bad)
     text = (bad / "contacts.dump").read_text()
     (bad / "contacts.dump").write_text(text[: int(len(text) * 0.7)])
-    one_error(analyse(bad), "is truncated or malformed")
+    one_error(analyse(bad), "contacts.dump: its last frame (step")
 
 
 def test_dump_from_another_deck(good_run, tmp_path):
@@ -62,4 +62,4 @@ def test_dump_from_another_deck(good_run, tmp_path):
 
 
 def test_missing_folder(tmp_path):
-    one_error(analyse(tmp_path / "nothing"), "summary.json: No such file or directory")
+    one_error(analyse(tmp_path / "nothing"), "nothing: no such folder")

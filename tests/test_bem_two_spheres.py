@@ -6,12 +6,13 @@ kappa_p in {4, 10}, free charges (s0,-s0), (s0,3 s0), (s0,10 s0); error measure
 (n_patches = 392, degree 13) and at 4x (1568, degree 27).  Measured worst cases
 (kp = 10, gap 0.06): 7.6e-3 (392) and 5e-6 (1568); all gaps >= 0.5: <= 3e-5.
 """
+import warnings
 from functools import lru_cache
 
 import numpy as np
 import pytest
 
-from lammps_plugin.bem import EPS0, solve
+from lammps_plugin.bem import EPS0, BEMResolutionWarning, solve
 
 ref = pytest.importorskip("lammps_plugin.bem.reference")
 
@@ -64,7 +65,14 @@ def test_force_converges_under_refinement(kp):
     exact = _reference(gap, kp, ch)
     errs = []
     for n in [200, 392, 800, 1568]:
-        r = solve(c, [RP, RP], q, kp, n_patches=n, tol=1e-8)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", BEMResolutionWarning)    # none from 392 nodes on
+            if n < 338:    # degree 9 resolves gaps >= 0.096 only: the solver says so, and by how much
+                with pytest.warns(BEMResolutionWarning, match=r"0\.06 radii apart.*n_patches = 200.*"
+                                  r"n_patches >= 338 resolves"):
+                    r = solve(c, [RP, RP], q, kp, n_patches=n, tol=1e-8)
+            else:
+                r = solve(c, [RP, RP], q, kp, n_patches=n, tol=1e-8)
         errs.append(abs(r.forces[0, 0] - exact.forces[0, 0]) / abs(exact.forces[0, 0]))
     assert all(b < a for a, b in zip(errs, errs[1:])), errs
     assert errs[-1] < 1e-4, errs

@@ -5,7 +5,7 @@ import pytest
 
 from conftest import INPUTS
 
-from lammps_plugin.postprocess import impact_stats
+from lammps_plugin.postprocess import clusters, impact_stats
 
 COLS = ["c_pairs[1]", "c_pairs[2]", "c_pforce[1]", "c_pforce[2]", "c_pforce[3]", "c_pforce[4]", "c_pforce[5]"]
 
@@ -14,17 +14,33 @@ def frame(pairs):
     return np.array([[i, j, 2.06e-5, 1e-9 if on else 0.0, 0, 0, 0] for i, j, on in pairs], dtype=float)
 
 
-def test_same_and_opposite_sign_contacts_and_f_C():
-    s = impact_stats.ImpactStats.__new__(impact_stats.ImpactStats)
-    s.n = 4
-    s.charges = np.array([1.0, 2.0, -1.0, -3.0])
-    s.steps, s.n_agg, s.n_id, s.n_op = [], [], [], []
-    s.count(0, COLS, frame([(1, 2, 1), (2, 3, 1), (3, 4, 1), (1, 4, 0)]))   # id: 1-2, 3-4; op: 2-3
-    s.count(1, COLS, frame([(1, 2, 0), (2, 3, 1), (3, 4, 0), (1, 4, 1)]))   # op: 2-3, 1-4
-    assert (s.n_id, s.n_op, s.n_agg) == ([2, 0], [1, 2], [1, 2])
-    f_id = (s.n_id[-1] - s.n_id[0]) / s.n_id[0]
-    f_op = (s.n_op[-1] - s.n_op[0]) / s.n_op[0]
-    assert (f_id, f_op) == (-1.0, 1.0)
+def count(charges, ids, pairs):
+    """(N_id, N_op, N_agg) of one hand-built contacts.dump frame, as ImpactStats counts a frame."""
+    b = clusters.bond_indices(COLS, frame(pairs), np.asarray(ids))
+    return (*impact_stats.sign_counts(charges, b), clusters.components(b, len(ids))[0])
+
+
+@pytest.mark.parametrize("ids", [[1, 2, 3, 4], [101, 102, 103, 104], [3, 7, 40, 41]])
+def test_same_and_opposite_sign_contacts_and_f_C(ids):
+    """Four atoms with charges +1, +2, -1, -3 (by id order), whatever their ids."""
+    q = np.array([1.0, 2.0, -1.0, -3.0])
+    a, b, c, d = ids
+    first = count(q, ids, [(a, b, 1), (b, c, 1), (c, d, 1), (a, d, 0)])   # id: a-b, c-d; op: b-c
+    last = count(q, ids, [(a, b, 0), (b, c, 1), (c, d, 0), (a, d, 1)])    # op: b-c, a-d
+    assert first == (2, 1, 1) and last == (0, 2, 2)
+    assert impact_stats.contact_change(last[0], first[0]) == -1.0
+    assert impact_stats.contact_change(last[1], first[1]) == 1.0
+    assert np.isnan(impact_stats.contact_change(3, 0))                    # N_0 = 0: undefined
+    with pytest.raises(ValueError, match="names atom 99"):                # an atom the dumps lack
+        count(q, ids, [(a, 99, 1)])
+
+
+def test_adhesion_force_of_equal_and_unequal_pairs():
+    """F_C = 3 pi gamma R, R = r_i r_j/(r_i + r_j): r_pc/2 for equal particles."""
+    r = np.array([10.3e-6])
+    assert impact_stats.adhesion_force(0.01, r, r)[0] == pytest.approx(3 * np.pi * 0.01 * 10.3e-6 / 2, rel=1e-14)
+    assert impact_stats.adhesion_force(0.01, r, 3 * r)[0] == pytest.approx(3 * np.pi * 0.01 * 0.75 * 10.3e-6,
+                                                                          rel=1e-14)
 
 
 @pytest.mark.filterwarnings("error::UserWarning")   # no library warning reaches the user
@@ -37,19 +53,22 @@ def test_stats_of_a_real_charged_run(tmp_path):
 
     base = {"charged": 1, "kappa_p": 1, "tmax": 2e-5, "dump_every": 2000}
     run_deck(INPUTS / "impact.lmp", {**base, "gap0": 1e-5}, tmp_path / "whole", progress=False)
-    s = impact_stats.ImpactStats(tmp_path / "whole")
-    r = s.run().results
-    assert s.n_agg == [1] * len(s.n_agg) and r["theta_fr"] == 0.0 and r["largest_fragment"] == 50
+    s = impact_stats.ImpactStats.from_run(tmp_path / "whole")
+    r = s.run().row()
+    n_agg = s.results.n_agg
+    assert list(n_agg) == [1] * len(n_agg) and r["theta_fr"] == 0.0 and r["largest_fragment"] == 50
     assert r["rg_largest_over_rpc"] == pytest.approx(3.584, abs=0.005)
     assert r["df_largest"] == pytest.approx(2.86, abs=0.02)
     # the agglomerate of seed 1 has 71 contacts, 25 positive and 25 negative particles
-    assert s.n_id[0] + s.n_op[0] == 71 and (s.charges > 0).sum() == 25
+    assert s.results.n_id[0] + s.results.n_op[0] == 71 and (s.charges > 0).sum() == 25
+    assert (s.results.n_id0, s.results.n_op0) == (s.results.n_id[0], s.results.n_op[0])
     # free flight restructures it only slightly: U_inter moves by a few per cent of U0
     assert abs(r["dU_over_U0"]) < 0.2
 
     run_deck(INPUTS / "impact.lmp", {**base, "gap0": 1e-6}, tmp_path / "hit", progress=False)
-    s = impact_stats.ImpactStats(tmp_path / "hit")
-    r = s.run().results
-    assert s.n_agg[0] == 1 and r["n_agg"] == s.n_agg[-1] > 5 and r["n_agg_max"] == max(s.n_agg)
+    s = impact_stats.ImpactStats.from_run(tmp_path / "hit")
+    r = s.run().row()
+    n_agg = s.results.n_agg
+    assert n_agg[0] == 1 and r["n_agg"] == n_agg[-1] > 5 and r["n_agg_max"] == max(n_agg)
     assert r["theta_fr"] == pytest.approx((r["n_agg"] - 1) / 49, rel=1e-12)
     assert r["largest_fragment"] < 50

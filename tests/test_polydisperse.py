@@ -2,12 +2,14 @@
 particle's collision radius, patch shells at radius - dbl, Eq. 23's charge on each particle's own
 area, masses from each particle radius — never silently replaced; a monodisperse file still takes
 the deck's rp; contact lammps (one calibrated damping) refuses a polydisperse file."""
+import contextlib
 import math
 
 import numpy as np
 import pytest
 
 from conftest import INPUTS, TABLE1
+from lammps_plugin.bem import BEMResolutionWarning
 from lammps_plugin.charges import exponential_surface_charges
 from lammps_plugin.runner import DeckError, data_file_radii, run_deck
 
@@ -38,9 +40,14 @@ def test_data_file_radii_reads_the_atoms_section():
 @pytest.mark.parametrize("kappa_p, npatch", [(1.0, 392), (10.0, 32)])
 def test_a_two_size_agglomerate_runs_charged_with_its_own_radii(tmp_path, kappa_p, npatch):
     data = two_size_file(tmp_path)
-    res = run_deck(INPUTS / "impact.lmp", {"data": str(data), "charged": 1, "kappa_p": kappa_p, "npatch": npatch,
-                                            "tmax": 2e-6, "dump_every": 400}, tmp_path / "run",
-                   progress=False, keep_open=True)
+    # kappa_p = 10 at 32 nodes (fast): the BEM says its degree 3 does not resolve the closest gap
+    # (0.06 r_p); kappa_p = 1 is pairwise Coulomb, no BEM, no warning
+    warned = (pytest.warns(BEMResolutionWarning, match=r"radii apart.*n_patches = 32 \(degree 3\)")
+              if kappa_p != 1.0 else contextlib.nullcontext())
+    with warned:
+        res = run_deck(INPUTS / "impact.lmp", {"data": str(data), "charged": 1, "kappa_p": kappa_p,
+                                                "npatch": npatch, "tmax": 2e-6, "dump_every": 400},
+                       tmp_path / "run", progress=False, keep_open=True)
     try:
         lmp, c = res.lmp, res.coupling
         assert res.summary["variables"]["radii"] == "data"

@@ -68,7 +68,7 @@ def test_kill_and_resume_gives_the_same_end_state(tmp_path):
     assert s_cut["physical_time_s"] == s_ref["physical_time_s"]
     assert abs(s_cut["n_bem_updates"] - s_ref["n_bem_updates"]) <= 3           # setup calls of each session
     assert s_cut["wall_time_s"] > 0.3 * s_ref["wall_time_s"]
-    st_ref, st_cut = ImpactStats(ref).run().results, ImpactStats(cut).run().results
+    st_ref, st_cut = ImpactStats.from_run(ref).run().row(), ImpactStats.from_run(cut).run().row()
     assert st_cut["t_end_s"] == st_ref["t_end_s"]
     assert abs(st_cut["dU_over_U0"] - st_ref["dU_over_U0"]) <= 1e-6 * max(1.0, abs(st_ref["dU_over_U0"]))
 

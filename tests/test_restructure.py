@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from conftest import INPUTS
+from lammps_plugin.bem import BEMResolutionWarning
 from lammps_plugin.runner import run_deck
 
 from lammps_plugin.postprocess import contact_force_pdf
@@ -17,7 +18,11 @@ def pooled(tmp_path_factory):
              "k10": {"charged": 1, "kappa_p": 10, "npatch": 200}}
     runs = []
     for name, extra in cases.items():
-        run_deck(INPUTS / "restructure.lmp", {**common, **extra}, base / name, progress=False)
+        if name == "k10":    # 200 nodes (fast) do not resolve the packing's closest gap: warned
+            with pytest.warns(BEMResolutionWarning, match=r"0\.0599 radii apart.*n_patches = 200"):
+                run_deck(INPUTS / "restructure.lmp", {**common, **extra}, base / name, progress=False)
+        else:
+            run_deck(INPUTS / "restructure.lmp", {**common, **extra}, base / name, progress=False)
         runs.append(base / name)
     return contact_force_pdf.collect(runs), base
 

@@ -75,14 +75,21 @@ def test_held_forces_of_a_turned_agglomerate_equal_a_new_solve():
     x = read_data(INPUTS_DIR / "agglomerates" / "agglomerate_seed1.data").positions
     q = net_charges(exponential_surface_charges(50, 5e-6, 1), RP)
     radii = np.full(50, RP)
-    f0 = bem.solve(x, radii, q, 10.0, n_patches=200, tol=1e-8).forces
+    # 200 nodes (fast) do not resolve the packing's closest gap, 0.06 r_p: warned, irrelevant to
+    # a covariance check
+    def low():
+        return pytest.warns(bem.BEMResolutionWarning, match=r"0\.0599 radii apart.*n_patches = 200")
+
+    with low():
+        f0 = bem.solve(x, radii, q, 10.0, n_patches=200, tol=1e-8).forces
     R = _rot([0.3, -1, 0.5], 0.05)
     x1 = (x - x.mean(0)) @ R.T + x.mean(0) + 3e-6
     lab = fragments(x, radii, RP)
     assert lab.max() == 0                              # the agglomerate is one fragment
     held = held_forces(x1, x, f0, radii, RP, lab, 1e-3)
     assert held is not None
-    f1 = bem.solve(x1, radii, q, 10.0, n_patches=200, tol=1e-8).forces
+    with low():
+        f1 = bem.solve(x1, radii, q, 10.0, n_patches=200, tol=1e-8).forces
     assert np.abs(held - f1).max() <= 1e-6 * np.abs(f1).max()
     assert np.abs(f0 - f1).max() > 1e-2 * np.abs(f1).max()    # holding them unrotated would be wrong
 

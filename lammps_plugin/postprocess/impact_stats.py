@@ -62,19 +62,27 @@ NAGG_TIMES_S = (1e-4, 2e-4, 5e-4, 8.5e-4, 1e-3, 2e-3, 5e-3, 1e-2, 2e-2, 5e-2, 8.
 
 def thermo(run_dir) -> dict[str, np.ndarray]:
     """Thermo columns of a run folder over the whole run: ``log.lammps`` and, for a resumed run,
-    ``log.resume.lammps`` (read with the wheel's ``lammps.formats.LogFile``); steps repeated at
-    the driver's chunk boundaries are kept once, and a resumed session replaces what the first
-    one logged after its checkpoint."""
+    each resumed session's own log in order (``log.resume.lammps``, ``log.resume2.lammps``, ...;
+    read with the wheel's ``lammps.formats.LogFile``); steps repeated at the driver's chunk
+    boundaries are kept once, and each resumed session replaces what the sessions before it
+    logged after its checkpoint."""
     from lammps.formats import LogFile
 
     cols: dict[str, list] = {}
     last = -1
-    for name in ("log.lammps", "log.resume.lammps"):
-        path = Path(run_dir) / name
+    import re
+
+    sessions = {}
+    for p in Path(run_dir).glob("log.resume*.lammps"):
+        m = re.fullmatch(r"log\.resume(\d*)\.lammps", p.name)
+        if m:
+            sessions[int(m.group(1) or 1)] = p
+    resumed = [sessions[k] for k in sorted(sessions)]
+    for k_session, path in enumerate([Path(run_dir) / "log.lammps", *resumed]):
         if not path.exists():
             continue
         runs = LogFile(str(path)).runs
-        if name == "log.resume.lammps" and runs and runs[0].get("Step"):
+        if k_session > 0 and runs and runs[0].get("Step"):
             first = runs[0]["Step"][0]        # the checkpoint step: cut the first session there
             keep = [k for k, st in enumerate(cols.get("Step", [])) if st < first]
             cols = {key: [v[k] for k in keep] for key, v in cols.items()}

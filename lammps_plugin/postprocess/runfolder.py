@@ -5,9 +5,10 @@ folder through :func:`load_run`, which refuses, with one :class:`AnalysisError` 
 and the fault, what would otherwise be read wrongly or end in a traceback:
 
 * a folder that is missing, empty, or not a run folder of ``driver/run.py``;
-* a run without ``summary.json`` (still running, or killed): an unfinished run is refused, not
-  analysed in part — its readings at fixed times, its final state and Theta_fr would be those of
-  wherever it stopped, indistinguishable in a results table from a finished run's;
+* a run still running (its ``run.lock`` held), killed (no ``summary.json``) or interrupted
+  (status 'interrupted'): an unfinished run is refused, not analysed in part — its readings at
+  fixed times, its final state and Theta_fr would be those of wherever it stopped,
+  indistinguishable in a results table from a finished run's;
 * a ``summary.json`` that is not JSON, lacks what the analyses need, or says the run failed;
 * a text dump (``atoms.dump``, ``contacts.dump``) that is cut off (a last frame or last line
   written half way), whose frame holds more or fewer rows than its ``NUMBER OF ATOMS`` /
@@ -368,15 +369,43 @@ def _frames_count(path: Path) -> int:
         return 0
 
 
+def running(run_dir) -> str | None:
+    """'pid N' (or 'a process') if a live run holds the folder's ``run.lock`` (the runner's
+    exclusive flock while it writes the folder), else None.  Only looks: takes no lock it keeps."""
+    import fcntl
+
+    lock = Path(run_dir) / "run.lock"
+    try:
+        fh = open(lock, "r")
+    except OSError:
+        return None
+    with fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError:
+            who = fh.read().strip()
+            return f"pid {who}" if who.isdigit() else "a process"
+        fcntl.flock(fh, fcntl.LOCK_UN)
+    return None
+
+
+RESUME = "resume it (python3 driver/run.py DECK --out RUN --resume) or run it again"
+
+
 def load_summary(run_dir) -> dict:
-    """The run folder's ``summary.json``, checked: JSON, an object, status 'ok' (a failed run is
-    refused), with natoms, dt_s and variables."""
+    """The run folder's ``summary.json``, checked: JSON, an object, status 'ok' (a failed or
+    interrupted run is refused, as is a run still writing the folder or one killed before it
+    wrote its summary), with natoms, dt_s and variables."""
     run_dir = Path(run_dir)
     path = run_dir / "summary.json"
     if not run_dir.exists():
         raise AnalysisError(run_dir, "no such folder", RUN_HINT)
     if not run_dir.is_dir():
         raise AnalysisError(run_dir, "is a file, not a folder", RUN_HINT)
+    who = running(run_dir)
+    if who:
+        raise AnalysisError(run_dir, f"the run is still running ({who} holds run.lock)",
+                            "an unfinished run is not analysed: wait for it to end")
     if not path.exists():
         present = [p.name for p in run_dir.iterdir()]
         if not present:
@@ -384,10 +413,8 @@ def load_summary(run_dir) -> dict:
         dumps = [d for d in ("atoms.dump", "contacts.dump") if d in present]
         if dumps:
             n = _frames_count(run_dir / dumps[0])
-            raise AnalysisError(path, f"no such file, but {dumps[0]} holds {n} frame{'s' * (n != 1)}: the run is "
-                                "still running or was stopped before its end",
-                                "an unfinished run is not analysed: wait for it to finish, or resume it "
-                                "(python3 driver/run.py DECK --out RUN --resume)")
+            raise AnalysisError(path, f"no such file, but {dumps[0]} holds {n} frame{'s' * (n != 1)}: the run was "
+                                "killed before its end", "an unfinished run is not analysed: " + RESUME)
         raise AnalysisError(run_dir, "holds no summary.json, atoms.dump or contacts.dump: not a run folder", RUN_HINT)
     try:
         s = json.loads(path.read_text(encoding="utf-8"))
@@ -407,12 +434,15 @@ def check_summary(s, path) -> dict:
         raise AnalysisError(path, f"holds a JSON {type(s).__name__}, not a run summary (an object with status, "
                             "natoms, dt_s, variables)", "the run's summary is damaged: run the run again")
     status = s.get("status")
+    err = " ".join(str(s.get("error", "no error recorded")).split())
+    if len(err) > 160:
+        err = err[:157] + "..."
     if status == "failed":
-        err = " ".join(str(s.get("error", "no error recorded")).split())
-        if len(err) > 160:
-            err = err[:157] + "..."
         raise AnalysisError(path, f"the folder holds a failed run ({err})",
                             "a failed run is not analysed: fix what its error says and run it again")
+    if status == "interrupted":
+        raise AnalysisError(path, f"the run was interrupted before its end ({err})",
+                            "an unfinished run is not analysed: " + RESUME)
     if status != "ok":
         raise AnalysisError(path, f"status is {status!r}, not 'ok'", "only a finished run (status 'ok') is analysed")
     for key, ok in (("natoms", lambda x: isinstance(x, int) and x >= 1),

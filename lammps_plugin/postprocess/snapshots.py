@@ -13,44 +13,77 @@ with the run's kappa_p, kappa_0, npatch and gmres_tol (~0.1-0.3 s a frame), draw
 surface node of every particle; ``fragment`` = one colour per fragment (LAMMPS's contact list,
 as clusters.py).
 ``--gif`` writes every dumped frame as an animated GIF (matplotlib + Pillow).
+
+The folder is checked first (lammps_plugin.postprocess.runfolder), and so are the options: a
+time outside the run, an unknown colour, an output that cannot be written end in one ``error:``
+line before anything is drawn.
 """
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 
+from . import runfolder
 
 
 def atom_frames(path: Path):
-    """Yield (step, columns, rows sorted by id) of a LAMMPS text dump (per-atom dumps have the
-    layout of the local dumps clusters.read_local_dump reads)."""
-    from . import clusters
-
-    for step, cols, rows in clusters.read_local_dump(path):
-        yield step, cols, rows[np.argsort(rows[:, cols.index("id")])]
+    """Yield (step, columns, rows sorted by id) of a LAMMPS text dump, checked first
+    (runfolder.scan_dump: per-atom dumps have the layout of the local dumps)."""
+    scan = runfolder.scan_dump(path)
+    idcol = scan.columns.index("id") if "id" in scan.columns else None
+    for step, cols, rows in scan.frames():
+        yield step, cols, rows[np.argsort(rows[:, idcol], kind="stable")] if idcol is not None else rows
 
 
 class Snapshots:
-    """Frames of one run folder, nearest to requested times, with their colours."""
+    """Frames of one run folder, nearest to requested times, with their colours.  The folder is
+    checked first (runfolder.load_run; contacts.dump only where it exists: it is needed for
+    ``fragment`` colours alone)."""
 
     def __init__(self, run_dir):
         self.run = Path(run_dir)
-        s = json.loads((self.run / "summary.json").read_text())
-        if s.get("status") == "failed":
-            raise ValueError(f"run folder {self.run} holds a failed run ({s.get('error')})")
+        self.folder = runfolder.load_run(self.run, need_contacts=False)
+        s = self.folder.summary
         v = s["variables"]
         self.variables = v
         self.dt = float(s["dt_s"])
-        self.dbl, self.sigma0 = float(v.get("dbl", 0.3e-6)), float(v.get("sigma0", 5e-6))
-        self.frames = list(atom_frames(self.run / "atoms.dump"))
-        if not self.frames:
-            raise ValueError(f"{self.run / 'atoms.dump'} holds no frame")
+        try:
+            self.dbl, self.sigma0 = float(v.get("dbl", 0.3e-6)), float(v.get("sigma0", 5e-6))
+        except (TypeError, ValueError):
+            raise runfolder.AnalysisError(self.run / "summary.json", "variable dbl or sigma0 is not a number",
+                                          "the run's summary is damaged: run the run again") from None
+        self.frames = list(atom_frames(self.folder.atoms.path))
+        self.ids = self.folder.ids
         self._contacts = None
+
+    def times(self) -> np.ndarray:
+        """Time of each dumped frame [s] (step x dt)."""
+        return np.array([step for step, _, _ in self.frames], dtype=float) * self.dt
+
+    def check_times(self, times, option="--times"):
+        """Refuse times [s] outside the run: negative, not finite, or after its last frame by
+        more than half a frame interval (the nearest frame would not be near)."""
+        t = self.times()
+        half = 0.5 * float(np.diff(t).min()) if len(t) > 1 else 0.0
+        for x in times:
+            if not (isinstance(x, (int, float)) and math.isfinite(x)):
+                raise runfolder.AnalysisError(option, f"{x!r} is not a finite time", "give times in seconds")
+            if x < t[0] - half:
+                raise runfolder.AnalysisError(option, f"{x:g} s is before the run's first frame ({t[0]:g} s)",
+                                              f"allowed: {t[0]:g} to {t[-1]:g} s")
+            if x > t[-1] + half:
+                raise runfolder.AnalysisError(option, f"{x:g} s is after the run's last frame ({t[-1]:g} s)",
+                                              f"allowed: {t[0]:g} to {t[-1]:g} s")
+
+    def default_times(self) -> list[float]:
+        """0, 1e-4 and 1e-3 s where the run reaches them, and its last frame."""
+        t = self.times()
+        out = [x for x in (t[0], 1e-4, 1e-3) if x <= t[-1]]
+        if abs(out[-1] - t[-1]) > 1e-12:
+            out.append(float(t[-1]))
+        return out
 
     def nearest(self, t: float):
         k = int(np.argmin([abs(step * self.dt - t) for step, _, _ in self.frames]))
@@ -59,17 +92,31 @@ class Snapshots:
     def colours(self, step, cols, rows, mode):
         if mode == "charge":
             if "q" not in cols:
-                raise ValueError("--color charge needs a q column in atoms.dump (charged runs)")
+                raise runfolder.AnalysisError(self.folder.atoms.path, "has no q column",
+                                              "--color charge needs charges; use --color fragment")
             a = rows[:, cols.index("radius")] - self.dbl          # each particle's own surface r_p,i
             sigma = rows[:, cols.index("q")] / (4 * math.pi * a**2 * self.sigma0)
             return sigma, "coolwarm", r"$\sigma_f/\sigma_0$"
         from . import clusters
 
         if self._contacts is None:
-            self._contacts = {st: (c, r) for st, c, r in clusters.read_local_dump(self.run / "contacts.dump")}
+            if self.folder.contacts is None:
+                raise runfolder.AnalysisError(self.run / "contacts.dump", "no such file",
+                                              "--color fragment needs the run's contact list; use --color charge")
+            self._contacts = {st: (c, r) for st, c, r in self.folder.contacts.frames()}
         c, r = self._contacts[step]
-        _, labels = clusters.n_clusters(clusters.bonds(c, r), len(rows))
+        ids = np.asarray(rows[:, cols.index("id")], dtype=np.int64)      # rows sorted by id
+        b = clusters.bond_indices(c, r, ids, f"{self.folder.contacts.path} (step {step})")
+        _, labels = clusters.components(b, len(rows))
         return labels.astype(float), "tab20", "fragment"
+
+    def total_density_possible(self):
+        """Refuse --color total for a neutral run before any work."""
+        _, cols, _ = self.frames[0]
+        if str(self.variables.get("charged", "0")) in ("0", "0.0") or "q" not in cols:
+            raise runfolder.AnalysisError("--color total", "the run is neutral (charged 0, or no q column in "
+                                          "atoms.dump)", "--color total needs a charged run; use --color charge "
+                                          "or fragment")
 
     def total_density(self, cols, rows):
         """Surface nodes (N, n, 3) [m] and sigma/sigma0 (N, n) of the total (free + bound) charge
@@ -77,8 +124,7 @@ class Snapshots:
         from .. import bem
 
         v = self.variables
-        if str(v.get("charged", "0")) in ("0", "0.0") or "q" not in cols:
-            raise ValueError("--color total needs a charged run (a q column in atoms.dump)")
+        self.total_density_possible()
         x = rows[:, [cols.index(k) for k in ("x", "y", "z")]]
         a = rows[:, cols.index("radius")] - self.dbl
         res = bem.solve(x, a, rows[:, cols.index("q")], float(v.get("kappa_p", 10.0)), float(v.get("kappa_0", 1.0)),
@@ -133,7 +179,8 @@ def render(run, times, mode, out):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    snap = Snapshots(run)
+    snap = run if isinstance(run, Snapshots) else Snapshots(run)
+    snap.check_times(times)
     frames = [snap.nearest(t) for t in times]
     fig = plt.figure(figsize=(3.6 * len(frames) + 0.8, 3.8))
     sc = label = None
@@ -155,7 +202,7 @@ def animate(run, mode, out, fps=8):
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    snap = Snapshots(run)
+    snap = run if isinstance(run, Snapshots) else Snapshots(run)
     lim = snap.extent(snap.frames)
     fig = plt.figure(figsize=(4.6, 4.4))
     ax = fig.add_subplot(projection="3d")
@@ -170,20 +217,38 @@ def animate(run, mode, out, fps=8):
     return out
 
 
-def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run")
-    p.add_argument("--times", type=float, nargs="+", default=[0.0, 1e-4, 1e-3])
-    p.add_argument("--color", choices=("charge", "total", "fragment"), default="charge")
-    p.add_argument("--out", default=None, help="PNG (default: RUN/snapshots.png)")
-    p.add_argument("--gif", default=None, help="also write every frame as an animated GIF")
-    a = p.parse_args(argv)
-    try:
-        print(render(a.run, a.times, a.color, a.out or str(Path(a.run) / "snapshots.png")))
-        if a.gif:
-            print(animate(a.run, a.color, a.gif))
-    except (OSError, ValueError, KeyError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return 0
+MODES = ("charge", "total", "fragment")
 
+
+def main(argv=None):
+    from . import cli
+
+    p = cli.parser(__doc__, "snapshots.py")
+    p.add_argument("run", metavar="RUN", help="a run folder of driver/run.py")
+    p.add_argument("--times", type=cli.seconds, nargs="+", default=None,
+                   help="times [s] of the panels (default: 0, 1e-4, 1e-3 where the run reaches them, and its end)")
+    p.add_argument("--color", type=cli.one_of(*MODES), default="charge", help="|".join(MODES))
+    p.add_argument("--out", default=None, help="image (default: RUN/snapshots.png): .png, .pdf, .svg ...")
+    p.add_argument("--gif", default=None, help="also write every frame as an animated GIF (.gif)")
+    return cli.guarded(p, argv, _main)
+
+
+def _main(a):
+    from . import cli
+
+    snap = Snapshots(a.run)                 # the folder checked before any work
+    times = a.times if a.times is not None else snap.default_times()
+    snap.check_times(times)
+    if a.color == "fragment" and snap.folder.contacts is None:
+        raise runfolder.AnalysisError(snap.run / "contacts.dump", "no such file",
+                                      "--color fragment needs the run's contact list; use --color charge")
+    if a.color == "total":
+        snap.total_density_possible()
+    out = a.out or str(Path(a.run) / "snapshots.png")
+    cli.check_output(out, "--out", inputs=[snap.folder], suffixes=cli.plot_suffixes())
+    if a.gif:
+        cli.check_output(a.gif, "--gif", inputs=[snap.folder], suffixes=(".gif",))
+    print(render(snap, times, a.color, out))
+    if a.gif:
+        print(animate(snap, a.color, a.gif))
+    return 0
