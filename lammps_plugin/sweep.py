@@ -114,20 +114,41 @@ def load(path) -> dict:
         raise SweepError(f"sweep file {path}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
                          "allowed: a JSON file in UTF-8") from None
 
+    class _Obj(dict):
+        twice = ()
+
     def pairs(items):
-        out = {}
+        out = _Obj()
         for k, v in items:
-            if k in out:
-                raise SweepError(f"sweep file {path}: {k}: given twice in one object (JSON keeps only the last); "
-                                 "allowed: each key once")
+            if k in out and k not in out.twice:
+                out.twice = (*out.twice, k)
             out[k] = v
         return out
+
+    def twice(obj, key=""):   # the first key given twice in one object, as a dotted path
+        if isinstance(obj, _Obj):
+            if obj.twice:
+                return (key + "." if key else "") + obj.twice[0]
+            for k, v in obj.items():
+                found = twice(v, (key + "." if key else "") + k)
+                if found:
+                    return found
+        elif isinstance(obj, list):
+            for v in obj:
+                found = twice(v, key)
+                if found:
+                    return found
+        return None
 
     try:
         spec = json.loads(text.lstrip("\ufeff"), object_pairs_hook=pairs)
     except json.JSONDecodeError as exc:
         raise SweepError(f"sweep file {path}: not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}; "
                          "allowed: a JSON object") from None
+    dup = twice(spec)
+    if dup:
+        raise SweepError(f"sweep file {path}: {dup}: given twice in one object (JSON keeps only the last); "
+                         "allowed: each key once")
     if not isinstance(spec, dict):
         raise _fault(path, "(top level)", f"{_word(spec)}, not an object", "an object with deck, out, cases, grid")
     return spec
@@ -660,7 +681,8 @@ def validate(spec: dict, source=None) -> list[dict]:
                      + f" ({deck})", "a deck file, relative to the repository root or absolute")
     for key in ("out", "series", "forces"):
         if key in spec and _resolve(spec[key]).exists() and not _resolve(spec[key]).is_dir():
-            raise _fault(source, key, f"{spec[key]} is a file ({_resolve(spec[key])})",
+            raise _fault(source, key, f"{spec[key]} is a file" + ("" if Path(spec[key]).is_absolute() else
+                                                                  f" ({_resolve(spec[key])})"),
                          "a folder, relative to the repository root or absolute")
     try:
         accepted = deck_variables(deck)

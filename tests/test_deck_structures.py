@@ -71,15 +71,16 @@ def test_deck_structures_run_like_the_plain_deck(tmp_path, reference, name, last
 
 
 def test_a_loop_run_reaches_the_stop_rule_and_checkpoints(tmp_path):
-    """A neutral deck whose run sits in a loop: checkpoints are written inside the loop and the
-    stop rule ends each run once nothing changes (here at once: free flight is steady)."""
+    """A neutral deck whose run sits in a loop: checkpoints are written inside the loop, and the
+    stop rule (nothing changes over settle_window) is not taken in by the steady free flight
+    before the wall (10 um at 0.25 m/s: 40 us, longer than both runs): both run to the end."""
     deck = variant(tmp_path, "loopck", "variable i loop 2\nlabel a\nrun 4000\nnext i\njump SELF a")
     out = tmp_path / "ck"
     res = run_deck(deck, {"charged": 0, "tmax": 1e-5, "settle_window": 2e-6}, out, progress=False,
                    checkpoint_every=1)
     ck = json.loads((out / "checkpoint.json").read_text())
     assert ck["step"] > 0 and (out / ck["restart"]).exists() and len(list(out.glob("checkpoint.*.restart"))) == 1
-    assert 0 < res.summary["steps"] < 8000     # both runs stopped early by the stop rule
+    assert res.summary["steps"] == 8000        # the stop rule waits for the wall (before: it stopped both)
 
 
 def test_bad_jump_is_one_clear_error(tmp_path):

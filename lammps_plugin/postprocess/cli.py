@@ -31,7 +31,13 @@ def say(line: str) -> None:
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse with one-line errors: ``error: <option>: <fault>; see <prog> --help`` (exit 2)."""
+    """argparse with one-line errors: ``error: <option>: <fault>; see <prog> --help`` (exit 2),
+    and numbers such as ``-1e-4`` taken as values (argparse's own rule knows no exponents, and
+    would read ``--times -1e-4`` as a missing value followed by an unknown option)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.I)
 
     def error(self, message):
         see = f"see {self.prog} --help"

@@ -21,9 +21,10 @@ Atom ids need not be 1..N (a data file numbered 101..150, or with gaps): the ato
 atoms.dump's first frame, and atom index k is the k-th smallest id (MDAnalysis's order);
 :func:`index_of` maps ids to indices.
 
-:func:`scan_dump` is one fast pass over a dump (a few C-level byte operations per frame, ~0.3 s
-for the atoms.dump of a whole 0.085 s run of 8,500 frames); it keeps each frame's byte span, so
-:meth:`DumpScan.rows` reads any frame without another scan.
+:func:`scan_dump` is one fast pass over a dump (a few C-level byte operations per frame: ~1.5 s
+for the 68 MB atoms.dump of a whole 0.085 s run of 8,500 frames, ~5 % of the time MDAnalysis
+takes to read it); it keeps each frame's byte span, so :meth:`DumpScan.rows` reads any frame
+without another scan.
 """
 from __future__ import annotations
 
@@ -222,7 +223,7 @@ def _scan(data: bytes, path: Path, want: str | None) -> DumpScan:
                                 "'ITEM: BOX BOUNDS'", damaged)
         for j in (4, 5, 6):
             b = header[j].split()
-            if len(b) not in (2, 3) or not all(_is_float(x) and math.isfinite(float(x)) for x in b):
+            if len(b) not in (2, 3) or header[j].translate(None, _NUMERIC):
                 raise AnalysisError(path, f"line {start_line + j + 1} (step {step}) is {_short(header[j])}, not a "
                                     "box bound", damaged)
         if not header[7].startswith(b"ITEM: " + k.encode()):
@@ -274,8 +275,8 @@ def _scan(data: bytes, path: Path, want: str | None) -> DumpScan:
                                 f"NUMBER OF {kind} says {n}", damaged)
         if last_cut:
             raise cut_off(step, f"in its last line (line {start_line + 9 + n - 1})")
-        tokens = block.split()
         m = len(columns)
+        tokens = block.split()
         if len(tokens) != n * m:
             for j, row in enumerate(block.split(b"\n")[:n]):
                 if len(row.split()) != m:
