@@ -18,9 +18,10 @@ models, and kappa_p = 10 0.085 s (392 patches, bem_every 20, bem_adapt 3e-3) wit
 
 `--against OTHER.so` instead times two builds of the plugin, the current sources' and OTHER.so
 (an older build: the cache keeps every one under .venv/share/marshall_plugin/<hash>/), on the
-neutral impact, interleaved (current, other, current, ...): `--repeats` runs of the first
-`--tmax` seconds each, and with `--full` also `--repeats` whole 0.085 s runs (settle_window 0)
-each, where particles at rest on the wall decay toward denormal velocities late in the run.
+neutral impact, interleaved (current, other, current, ...), each run in a process of its own:
+`--repeats` runs of the first `--tmax` seconds each, and with `--full` also `--repeats` whole
+0.085 s runs (settle_window 0) each, followed by 400,000 more steps timed on their own: late in
+the run particles rest on the wall and their velocities decay toward the denormal range.
 """
 from __future__ import annotations
 
@@ -120,22 +121,42 @@ def main(argv=None):
 
 
 # one run with a given build, in a process of its own: LAMMPS loads plugins RTLD_GLOBAL, so in one
-# process the first build loaded would also serve every later one's styles
+# process the first build loaded would also serve every later one's styles.  Prints us/step of
+# LAMMPS's loop (wall) and of the process's CPU time (robust to other jobs on a shared machine);
+# with `late` > 0 also of `late` steps run after the deck's end, and how many per-atom values are
+# denormal (|x| < DBL_MIN), or tiny enough that nve/sphere's dt*v is
 _ONE_RUN = """
-import json, re, sys
+import json, re, sys, time
 from pathlib import Path
+import numpy as np
 from lammps_plugin import contact_plugin
 from lammps_plugin.runner import INPUTS_DIR, run_deck
-so, variables, out = Path(sys.argv[1]), json.loads(sys.argv[2]), Path(sys.argv[3])
+so, variables, out, late = Path(sys.argv[1]), json.loads(sys.argv[2]), Path(sys.argv[3]), int(sys.argv[4])
 contact_plugin.plugin_path = lambda verbose=False: so
-r = run_deck(INPUTS_DIR / "impact.lmp", variables, out, progress=False)
+c0 = time.process_time()
+r = run_deck(INPUTS_DIR / "impact.lmp", variables, out, progress=False, keep_open=bool(late))
+cpu, steps = time.process_time() - c0, r.summary["steps"]
 loop = sum(float(t) for t in re.findall(r"^Loop time of ([0-9.eE+-]+)", (out / "log.lammps").read_text(), re.M))
-print(json.dumps([1e6 * r.summary["wall_time_s"] / r.summary["steps"], 1e6 * loop / r.summary["steps"]]))
+res = {"loop": 1e6 * loop / steps, "cpu": 1e6 * cpu / steps}
+if late:
+    L, tiny = r.lmp, np.finfo(float).tiny
+    n, dt = L.get_natoms(), L.extract_global("dt")
+    for name in ("v", "omega", "f", "torque"):
+        a = np.array(L.numpy.extract_atom(name)[:n]).ravel()
+        res[name + " denormal"] = int(((a != 0) & (np.abs(a) < tiny)).sum())
+    v = np.array(L.numpy.extract_atom("v")[:n]).ravel()
+    res["dt*v denormal"] = int(((v != 0) & (np.abs(v * dt) < tiny)).sum())
+    w0, c0 = time.perf_counter(), time.process_time()
+    L.command(f"run {late} post no")
+    res["late loop"], res["late cpu"] = (1e6 * (time.perf_counter() - w0) / late,
+                                         1e6 * (time.process_time() - c0) / late)
+    L.close()
+print(json.dumps(res))
 """
 
 
 def against(args):
-    """µs/step of the neutral impact with the current plugin build and with ``args.against``."""
+    """us/step of the neutral impact with the current plugin build and with ``args.against``."""
     import json
     import subprocess
     import sys
@@ -145,33 +166,46 @@ def against(args):
     other = args.against.resolve()
     if not other.is_file():
         raise SystemExit(f"--against: no file {other}")
-    builds = {"current": contact_plugin.plugin_path(), "other": other}
+    builds = {"current": contact_plugin.plugin_path().resolve(), "other": other}
     base = {"vim": 0.25, "gap0": 1e-6, "settle_window": 0, "charged": 0, "contact": "marshall"}
-    cases = {f"first {args.tmax:g} s": {"tmax": args.tmax, "dump_every": 100000, "thermo_every": 100000}}
+    cases = {f"first {args.tmax:g} s": ({"tmax": args.tmax, "dump_every": 100000, "thermo_every": 100000}, 0)}
     if args.full:
-        cases["whole 0.085 s"] = {"tmax": 0.085, "dump_every": 400000, "thermo_every": 400000}
-    per_step = {(c, b): [] for c in cases for b in builds}
+        cases["whole 0.085 s"] = ({"tmax": 0.085, "dump_every": 400000, "thermo_every": 400000}, 400000)
+    got = {(c, b): [] for c in cases for b in builds}
     with tempfile.TemporaryDirectory() as d:
-        for case, extra in cases.items():
-            warm = case == next(iter(cases))    # round 0 warms the caches (numba), discarded
+        for k, (case, (extra, late)) in enumerate(cases.items()):
+            warm = k == 0    # round 0 warms the caches (numba, page cache), discarded
             for rep in range(args.repeats + warm):
                 for name, so in builds.items():
-                    out = Path(d) / f"{name}-{rep}-{len(per_step[case, name])}-{len(case)}"
                     res = subprocess.run([sys.executable, "-c", _ONE_RUN, str(so), json.dumps({**base, **extra}),
-                                          str(out)], capture_output=True, text=True, check=True)
+                                          str(Path(d) / f"{name}-{k}-{rep}"), str(late)],
+                                         capture_output=True, text=True, check=True)
                     if rep or not warm:
-                        per_step[case, name].append(json.loads(res.stdout.strip().splitlines()[-1]))
+                        got[case, name].append(json.loads(res.stdout.strip().splitlines()[-1]))
     for name, so in builds.items():
         print(f"{name:>8}: {so}")
     print(f"neutral impact, seed 1, 0.25 m/s, contact marshall; median of {args.repeats}, interleaved, one "
-          "process per run; us/step of the whole run (wall) and of LAMMPS's loop (loop)")
-    print(f"{'case':>16} {'wall cur':>9} {'other':>7} {'loop cur':>9} {'other':>7} {'loop cur/other':>15}"
-          "   loop runs: current | other")
-    for case in cases:
-        (wc, lc), (wo, lo) = ([statistics.median(x[k] for x in per_step[case, b]) for k in (0, 1)] for b in builds)
-        runs = " ".join(f"{x[1]:.3f}" for x in per_step[case, "current"]) + " | " + \
-            " ".join(f"{x[1]:.3f}" for x in per_step[case, "other"])
-        print(f"{case:>16} {wc:9.2f} {wo:7.2f} {lc:9.3f} {lo:7.3f} {lc / lo:15.3f}   {runs}", flush=True)
+          "process per run; us/step of LAMMPS's loop (wall) and of the process's CPU time")
+    print(f"{'case':>26} {'wall cur':>9} {'other':>7} {'cur/other':>10} {'CPU cur':>8} {'other':>7} "
+          f"{'cur/other':>10}   CPU runs: current | other")
+
+    def line(label, rows_c, rows_o, wall, cpu):
+        wc, wo = (statistics.median(r[wall] for r in rows) for rows in (rows_c, rows_o))
+        cc, co = (statistics.median(r[cpu] for r in rows) for rows in (rows_c, rows_o))
+        runs = " ".join(f"{r[cpu]:.2f}" for r in rows_c) + " | " + " ".join(f"{r[cpu]:.2f}" for r in rows_o)
+        print(f"{label:>26} {wc:9.2f} {wo:7.2f} {wc / wo:10.3f} {cc:8.2f} {co:7.2f} {cc / co:10.3f}   {runs}",
+              flush=True)
+
+    for case, (_, late) in cases.items():
+        line(case, got[case, "current"], got[case, "other"], "loop", "cpu")
+        if late:
+            line(f"{late} steps after 0.085 s", got[case, "current"], got[case, "other"], "late loop", "late cpu")
+            for name in builds:
+                r = got[case, name][-1]
+                print(f"{'':>26} {name} at 0.085 s: denormal v/omega/f/torque components "
+                      f"{r['v denormal']}/{r['omega denormal']}/{r['f denormal']}/{r['torque denormal']}, "
+                      f"velocity components with dt*v denormal {r['dt*v denormal']}")
+
 
 if __name__ == "__main__":
     main()

@@ -125,13 +125,22 @@ def main(argv=None) -> int:
         if args.debug:
             raise
         where = getattr(exc, "run_dir", None)
-        print(f"error: the run failed: {exc}" + (f" (run folder: {where})" if where else ""), file=sys.stderr)
+        print(f"error: the run failed: {one_line(exc)}" + (f" (run folder: {where})" if where else ""),
+              file=sys.stderr)
         return 1
     s = res.summary
     print(f"{Path(s['deck']).name}: {s['steps']} steps, {s['physical_time_s']:.4g} s physical, "
           f"{s['wall_time_s']:.1f} s wall ({s['us_per_step'] or 0:.2f} us/step)")
     print(f"results in {res.out_dir}")
     return 0
+
+
+def one_line(exc: BaseException) -> str:
+    """An error message on one line: LAMMPS's ``ERROR: ... (src/...)`` with its ``Last input
+    line:`` and caret lines folded in as ``; last input line: ...``."""
+    parts = [ln.strip() for ln in str(exc).splitlines() if ln.strip() and set(ln.strip()) - set("^ ")]
+    text = "; ".join(parts) if parts else type(exc).__name__
+    return text.replace("; Last input line:", "; last input line:")
 
 
 def _quoted(path) -> str:

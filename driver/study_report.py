@@ -19,7 +19,6 @@ interval of its pairs.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 

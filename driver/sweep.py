@@ -133,7 +133,8 @@ def main(argv=None):
     table = os.path.abspath(a.table) if a.table else None
     plan = None
     try:
-        from lammps_plugin.sweep import SweepError, SweepInterrupted, failed_runs, load, prepare, run_sweep
+        from lammps_plugin.sweep import (SweepCrashed, SweepError, SweepInterrupted, failed_runs, load, prepare,
+                                         run_sweep)
 
         try:
             spec = load(a.sweep)
@@ -152,8 +153,10 @@ def main(argv=None):
                                   rerun_changed=a.rerun_changed, source=a.sweep)
         except SweepInterrupted as exc:
             return _interrupted(exc.recorded)
+        except SweepCrashed as exc:
+            return _fail(str(exc), 1)
         except SweepError as exc:
-            return _fail(str(exc), 1 if "worker process died" in str(exc) else 2)
+            return _fail(str(exc))
     except KeyboardInterrupt:
         return _interrupted(plan.recorded if plan is not None else 0)
     print(f"{'v_im':>6} {'case':>10} {'runs':>4} {'Theta_fr':>15} {'DTheta_fr':>9} {'f_C,id':>7} {'f_C,op':>7} "

@@ -151,8 +151,7 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
         # a space would split LAMMPS's command line)
         variables["resume"] = checkpoint.get("restart", "checkpoint.restart")
     deck = Path(deck).resolve()
-    if not deck.exists():
-        raise DeckError(f"deck: file {deck} does not exist")
+    _check_deck_file(deck)
     accepted = deck_variables(deck, inputs_dir)
     unknown = sorted(set(variables) - set(accepted) - {"inputs"})
     if unknown:
@@ -386,6 +385,20 @@ def _check_data(variables: dict, values: dict, accepted: dict) -> None:
     read_checked(name)
 
 
+def _check_deck_file(deck: Path) -> None:
+    """A deck is an existing text file (LAMMPS input, UTF-8): one line otherwise."""
+    if not deck.exists():
+        raise DeckError(f"deck: file {deck} does not exist")
+    if deck.is_dir():
+        raise DeckError(f"deck: {deck} is a folder; give a LAMMPS input file (e.g. inputs/impact.lmp)")
+    try:
+        deck.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise DeckError(f"deck: {deck} is not a text input file (byte {exc.start} is not UTF-8)") from None
+    except OSError as exc:
+        raise DeckError(f"deck: cannot read {deck}: {exc.strerror}") from None
+
+
 def _session_log(out_dir: Path, resume: bool) -> str:
     """The log file of this session: ``log.lammps`` for a fresh run; each resumed session its
     own, ``log.resume.lammps``, ``log.resume2.lammps``, ... (none overwrites another)."""
@@ -564,6 +577,8 @@ def _resolve_contact(variables: dict, values: dict, accepted: dict, verbose: boo
     return plugin
 
 
+#: the most steps one LAMMPS `run` command takes (its N is a 32-bit int): longer runs are chunked
+MAX_RUN_STEPS = 2**31 - 1
 SETTLE_KE_RTOL = 1e-3
 SETTLE_KE_FLOOR = 1e-9  # relative to the first recorded kinetic energy (a body at rest)
 
@@ -596,7 +611,7 @@ def _chunked_run(lmp, nsteps: int, extra: str, chunks: int, progress: bool, sett
         return 0
     from tqdm import tqdm
 
-    size = max(1, math.ceil(nsteps / max(1, chunks)))
+    size = min(max(1, math.ceil(nsteps / max(1, chunks))), MAX_RUN_STEPS)
     dt = float(lmp.extract_global("dt"))
     if settle_window > 0:
         size = max(1, min(size, int(settle_window / (5 * dt))))

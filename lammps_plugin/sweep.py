@@ -44,6 +44,10 @@ class SweepError(ValueError):
     """A sweep that cannot run as described: the message is the one line to show."""
 
 
+class SweepCrashed(SweepError):
+    """A worker process died (a crash in LAMMPS, out of memory): the sweep stopped, its finished runs recorded."""
+
+
 class SweepInterrupted(Exception):
     """Ctrl-C (or SIGTERM) stopped the sweep; ``recorded`` runs of it are in its table or folders."""
 
@@ -160,7 +164,7 @@ def _check_value(source, key: str, v) -> None:
     if isinstance(v, bool) or v is None or isinstance(v, (list, dict)):
         raise _fault(source, key, f"{_show(v)} is {_word(v)}", allowed)
     if isinstance(v, float) and not math.isfinite(v):
-        raise _fault(source, key, f"{v} is not a finite number", allowed)
+        raise _fault(source, key, f"{_show(v)} is not a finite number", allowed)
     if isinstance(v, str) and not v.strip():
         raise _fault(source, key, "an empty string", allowed)
 
@@ -747,8 +751,9 @@ def read_results_table(path) -> dict:
 def _check_writable_folder(path: Path, what: str) -> None:
     parent = path.parent
     if not parent.is_dir():
-        raise SweepError(f"{what} {path}: its folder {parent} does not exist; allowed: a file in an existing folder "
-                         "(create the folder first: a mistyped one would start the study afresh)")
+        raise SweepError(f"{what} {path}: its folder {parent} " + ("is a file" if parent.exists() else "does not exist")
+                         + "; allowed: a file in an existing folder (create the folder first: a mistyped one would "
+                         "start the study afresh)")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise SweepError(f"{what} {path}: its folder {parent} is not writable; allowed: a file in a writable folder")
 
@@ -894,7 +899,7 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
                 np.savetxt(forces_dir / f"{row['name']}.csv", np.sort(fn), fmt="%.6g", header="fn_over_fc",
                            comments="")
             # read-merge-write under a lock: another sweep writing the same table loses nothing
-            with open(path.with_name(path.name + ".lock"), "a") as lock:
+            with open(path.with_suffix(".lock"), "a") as lock:   # the lock's name as older sweeps take it
                 fcntl.flock(lock, fcntl.LOCK_EX)
                 done.update(read_results_table(path))
                 done[row["name"]] = row
@@ -906,6 +911,7 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
         return {"case": job["case"], "name": job["name"], "status": "failed", "error": f"{type(exc).__name__}: {exc}",
                 **job["variables"], "run": str(folder) if folder is not None and folder.exists() else ""}
 
+    skipped = []
     old_term = None
     if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):   # SIGTERM stops a sweep as Ctrl-C does
         def _term(signum, frame):
@@ -916,7 +922,8 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
             old_term = None
     try:
         if scheduler and todo:
-            _run_dask(scheduler, workers, deck, out, todo, rerun_changed, progress, finished, failed_row, recorded)
+            _run_dask(scheduler, workers, deck, out, todo, rerun_changed, progress, finished, failed_row, recorded,
+                      skipped)
         elif todo:
             from concurrent.futures import ProcessPoolExecutor, as_completed
             from concurrent.futures.process import BrokenProcessPool
@@ -928,20 +935,24 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
                     try:
                         row = fut.result()
                     except BrokenProcessPool:
-                        busy = [futures[f]["name"] for f in futures if f.running()]
+                        busy = [j["name"] for j in todo if j["name"] not in rows and plan.where[j["name"]][0] == "new"
+                                and _claim(plan.where[j["name"]][1]).exists()]   # a dead run leaves its claim
                         _stop_pool(ex)
-                        raise SweepError("a worker process died abruptly (a crash or out of memory) while running "
+                        raise SweepCrashed("a worker process died abruptly (a crash or out of memory) while running "
                                          + (", ".join(busy) or "a run") + f"; {recorded()} runs recorded; rerun the "
                                          "same command to continue (with --workers 1 to see which run)") from None
+                    except SweepError as exc:   # a folder in the way found late (another sweep): not run
+                        skipped.append(str(exc))
+                        continue
                     except Exception as exc:
                         if type(exc).__name__ == "RunInterrupted":
                             raise KeyboardInterrupt from None
                         row = failed_row(futures[fut], exc)
                     finished(row)
+                ex.shutdown(wait=True)
             except KeyboardInterrupt:
                 _stop_pool(ex)
                 raise SweepInterrupted(recorded()) from None
-            ex.shutdown(wait=True)
     finally:
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
@@ -953,10 +964,13 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
     agg = aggregate(ok)
     write_csv(out / "results.csv", all_rows)
     write_csv(out / "theta_fr.csv", agg)
+    if skipped:
+        raise SweepError(skipped[0] + (f" ({len(skipped) - 1} more runs not run for the same kind of reason)"
+                                       if len(skipped) > 1 else ""))
     return ok, agg
 
 
-def _run_dask(scheduler, workers, deck, out, todo, rerun_changed, progress, finished, failed_row, recorded):
+def _run_dask(scheduler, workers, deck, out, todo, rerun_changed, progress, finished, failed_row, recorded, skipped):
     """The runs on a ``dask.distributed`` cluster (``local``: a LocalCluster of ``workers``)."""
     from dask.distributed import Client, LocalCluster, as_completed
     from tqdm import tqdm
@@ -979,6 +993,9 @@ def _run_dask(scheduler, workers, deck, out, todo, rerun_changed, progress, fini
         for fut in tqdm(as_completed(fl), total=n, desc="runs", disable=not progress):
             try:
                 row = fut.result()
+            except SweepError as exc:
+                skipped.append(str(exc))
+                continue
             except Exception as exc:
                 if type(exc).__name__ == "RunInterrupted":
                     raise KeyboardInterrupt from None

@@ -33,12 +33,14 @@ def test_resume_redoes_only_missing_or_half_written_runs(tmp_path):
     victim = sorted(p for p in out.iterdir() if p.is_dir())[0]
     shutil.move(victim, victim.with_name(victim.name + ".partial"))
     (victim.with_name(victim.name + ".partial") / "summary.json").unlink()
+    # what the killed sweep left beside it: its claim on the .partial folder (written before the run)
+    victim.with_name(victim.name + ".partial.claim").write_text('{"made_by": "lammps_plugin.sweep"}')
     lost = sorted(p for p in out.iterdir() if p.is_dir() and not p.name.endswith(".partial"))[-1]
     shutil.rmtree(lost)
     untouched = [p for p in out.iterdir() if p.is_dir() and p.suffix != ".partial"]
     mtimes = {p: (p / "summary.json").stat().st_mtime for p in untouched}
     rows2, agg2 = sweep.run_sweep(s, workers=1, progress=False)
-    assert not any(p.name.endswith(".partial") for p in out.iterdir())
+    assert not any(p.name.endswith((".partial", ".claim")) for p in out.iterdir())
     assert all((p / "summary.json").stat().st_mtime == t for p, t in mtimes.items())   # not rerun
     key = lambda r: r["name"]  # noqa: E731
     # the redone runs reproduce every result bit for bit; only their wall time differs
@@ -53,6 +55,7 @@ def test_two_run_sweep_on_a_dask_local_cluster(tmp_path):
     s = spec(tmp_path, vims=(0.15,))
     s["cases"] = {"neutral": {"charged": 0}}
     s["grid"] = {"vim": [0.15], "rot": [0, 1]}
+    del s["uncharged_axes"]                  # no charge_seed axis any more (naming one is refused)
     rows, agg = sweep.run_sweep(s, workers=2, scheduler="local", progress=False)
     assert sorted(r["rot"] for r in rows) == ["0", "1"]
     assert agg[0]["n_runs"] == 2
@@ -81,16 +84,16 @@ def test_aggregate_means_stds_and_delta_theta():
 
 @pytest.mark.parametrize("text, message", [
     ('{"deck": "inputs/impact.lmp", "out": "x", "cases": {"n": {"charged": 0}}, "grid": {"vim": [0.1], "rott": [0]}}',
-     "error: sweep file: unknown variable(s) ['rott'] for deck impact.lmp"),
+     "error: sweep file s.json: grid.rott: not a variable of deck impact.lmp (did you mean 'rot'?); allowed: E, "),
     ('{"deck": "inputs/impact.lmp", "out": "x", "cases": {"n": {"charged": 0}}, "grid": {"vim": []}}',
-     "error: sweep file: grid axis 'vim' has no values"),
+     "error: sweep file s.json: grid.vim: no values; allowed: a list of at least one value"),
     ('{"deck": "inputs/nope.lmp", "out": "x", "cases": {"n": {}}, "grid": {"vim": [0.1]}}',
-     "error: sweep file: deck inputs/nope.lmp does not exist"),
+     "error: sweep file s.json: deck: inputs/nope.lmp does not exist ("),
     ('{"deck": "inputs/impact.lmp", "out": "x" "cases"', "not valid JSON: Expecting ',' delimiter at line 1"),
     ('{"deck": "inputs/impact.lmp", "out": "x", "cases": {"n": {"contact": "hertz"}}, "grid": {"vim": [0.1]}}',
-     "error: sweep file: run n__vim0.1: contact: value 'hertz' is not allowed; allowed: marshall, lammps"),
+     "error: sweep file s.json: cases.n.contact: value 'hertz' is not allowed; allowed: marshall, lammps"),
     ('{"deck": "inputs/impact.lmp", "out": "x", "cases": {"n": {}}, "grid": {"vim": [-1]}}',
-     "error: sweep file: run n__vim-1: vim: value '-1' is out of range; allowed: > 0 m/s"),
+     "error: sweep file s.json: grid.vim: value '-1' is out of range; allowed: > 0 m/s"),
 ])
 def test_bad_sweep_files_give_one_error_line(tmp_path, text, message):
     import subprocess
@@ -100,15 +103,16 @@ def test_bad_sweep_files_give_one_error_line(tmp_path, text, message):
 
     f = tmp_path / "s.json"
     f.write_text(text)
-    out = subprocess.run([sys.executable, str(ROOT / "driver" / "sweep.py"), str(f), "--dry-run"],
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run([sys.executable, str(ROOT / "driver" / "sweep.py"), "s.json", "--dry-run"],
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1 and message in out.stderr
 
 
 def test_a_failed_run_is_reported_and_not_counted(tmp_path):
     """One run of the sweep breaks the double-shell model (huge charges): the sweep goes on, its
-    row says failed with the reason, the aggregate counts only the good runs, the CLI exits 1."""
+    row says failed with the reason and where its folder is (kept as <name>.failed), the
+    aggregate counts only the good runs, the CLI exits 1."""
     import subprocess
     import sys
 
@@ -125,7 +129,10 @@ def test_a_failed_run_is_reported_and_not_counted(tmp_path):
     assert "error: run kp1__vim0.2 failed, not counted: PatchIntersectionError" in out.stderr
     rows = sweep.failed_runs(tmp_path / "sw")
     assert [r["name"] for r in rows] == ["kp1__vim0.2"]
-    assert (tmp_path / "sw" / "kp1__vim0.2.partial.failed" / "summary.json").exists()
+    assert rows[0]["run"] == str(tmp_path / "sw" / "kp1__vim0.2.failed") and f"(its folder: {rows[0]['run']})" in out.stderr
+    assert json.loads((tmp_path / "sw" / "kp1__vim0.2.failed" / "summary.json").read_text())["status"] == "failed"
+    assert sorted(p.name for p in (tmp_path / "sw").iterdir()) == ["kp1__vim0.2.failed", "neutral__vim0.2", "results.csv",
+                                                                   "theta_fr.csv"]
     agg = (tmp_path / "sw" / "theta_fr.csv").read_text().splitlines()
     assert len(agg) == 2 and ",neutral," in agg[1]
 
@@ -136,9 +143,11 @@ def test_a_study_resumes_from_its_committed_table(tmp_path):
     are gone; a table written with other variables is refused, not silently mixed."""
     s = spec(tmp_path)
     s["cases"] = {"neutral": {"charged": 0}}
+    (tmp_path / "study").mkdir()             # a table's folder must exist (a mistyped one is refused)
     s.update(table=str(tmp_path / "study" / "runs.csv"), series=str(tmp_path / "study" / "nagg"),
              forces=str(tmp_path / "study" / "fn"), order=["vim"])
     s["grid"] = {"vim": [0.2, 0.1]}          # the order key runs them as listed: 0.2 first
+    del s["uncharged_axes"]
     sweep.run_sweep(s, workers=1, progress=False, limit=1)
     first = (tmp_path / "study" / "runs.csv").read_text()
     assert [r["name"] for r in sweep.read_table(tmp_path / "study" / "runs.csv").values()] == ["neutral__vim0.2"]

@@ -17,29 +17,31 @@ namespace MarshallLaw {
    A particle resting alone on the wall, or a pair at rest, relaxes exponentially toward the
    exact JKR equilibrium with nothing to perturb it, so its velocity, spin and force decay
    into the denormal range (< 2.2e-308) after some 1e5 damping times (~50 ms here), where
-   every arithmetic operation costs ~100 times more: measured, the step time of a neutral
-   impact rose from 2.3 to 8.7 us after 55 ms, 85 % of it in nve/sphere and the wall.  Such
-   values are zero for any SI quantity of this model.  With denormal inputs read as 0 (DAZ)
-   and results flushed to 0 (FTZ) the contact forces, torques and histories the plugin writes
+   arithmetic can cost up to ~100 times more: measured, with no flushing the step time of a
+   neutral impact rose from 2.3 to 8.7 us after 55 ms, 85 % of it in nve/sphere and the wall.
+   Such values are zero for any SI quantity of this model.  With denormal inputs read as 0
+   (DAZ) and results flushed to 0 (FTZ) the forces, torques and histories the plugin writes
    are never denormal, so the velocities nve/sphere integrates from them stop decaying at a
-   normal value instead of underflowing.
+   tiny normal value (measured at the end of the 85 ms neutral impact: no denormal v, omega,
+   f or torque; 20 of the 150 velocity components below 1e-200 m/s, whose position increments
+   dt v are denormal products in nve/sphere -- they leave x unchanged and cost ~1 ns each).
 
    The mode is the calling thread's, shared with everything else in the process (LAMMPS's
-   other styles, numpy, the numba BEM of a fix external callback), so it is set on entry to
-   each plugin function that computes (PairMarshall::compute and single,
+   other styles, Python, numpy, the numba BEM of a fix external callback), so it is set on
+   entry to each plugin function that computes (PairMarshall::compute and single,
    FixWallMarshall::post_force) and restored on every exit, exceptions included: declare
-   `MarshallLaw::FlushDenormals guard;` as the function's first statement.  Restored are the
-   control bits as they were on entry (rounding, exception masks, FTZ/DAZ); the status flags
-   raised inside (inexact, underflow, ...) are kept, as they would be without the guard.
-   Cost: one stmxcsr and two ldmxcsr per call, a few ns, against ~1 us of contact work per step.
-   Without SSE (not x86) the guard does nothing. */
+   `MarshallLaw::FlushDenormals guard;` as the function's first statement.  The caller's
+   MXCSR comes back exactly, status flags included: flags raised inside the plugin do not
+   reach the caller (nothing reads them across such a call: numpy clears and checks its own
+   around each operation), and keeping them would cost a second stmxcsr, which waits for the
+   pipeline (11 ns a call measured, against ~1 ns for this guard; two calls a step).
+   Without SSE (not x86) the guard does nothing: no flushing. */
 class FlushDenormals {
  public:
 #if defined(__SSE__)
-  static constexpr unsigned int MODE = 0x8040u;      // FTZ (bit 15) | DAZ (bit 6)
-  static constexpr unsigned int STATUS = 0x003Fu;    // sticky exception flags (bits 0-5)
+  static constexpr unsigned int MODE = 0x8040u;    // FTZ (bit 15) | DAZ (bit 6)
   FlushDenormals() : saved(_mm_getcsr()) { _mm_setcsr(saved | MODE); }
-  ~FlushDenormals() { _mm_setcsr((saved & ~STATUS) | (_mm_getcsr() & STATUS)); }
+  ~FlushDenormals() { _mm_setcsr(saved); }
 #else
   FlushDenormals() {}
 #endif

@@ -45,7 +45,8 @@ def n_clusters(bond_ids: np.ndarray, n_atoms: int, ids: np.ndarray | None = None
     b = np.asarray(bond_ids, dtype=np.int64).reshape(-1, 2)
     if ids is None:
         if b.size and (b.min() < 1 or b.max() > n_atoms):
-            raise ValueError(f"a bond names atom {int(b.max() if b.max() > n_atoms else b.min())}, outside ids 1..{n_atoms}")
+            bad = int(b.max() if b.max() > n_atoms else b.min())
+            raise ValueError(f"a bond names atom {bad}, outside ids 1..{n_atoms}")
         k = b - 1
     else:
         if len(ids) != n_atoms:

@@ -45,9 +45,9 @@ def collect(runs) -> dict[str, np.ndarray]:
     """{case: pooled F_n/F_C (dimensionless) at the final frames} of run folders (paths, or
     :class:`runfolder.RunFolder` already checked); only each run's last frame is analysed."""
     out: dict[str, list] = {}
-    for r in runs:
-        f = r if isinstance(r, runfolder.RunFolder) else runfolder.load_run(r)
-        s = ImpactStats(runfolder.universe(f), run_dir=f.path, summary=f.summary, _folder=f)
+    folders = [r if isinstance(r, runfolder.RunFolder) else runfolder.load_run(r) for r in runs]
+    stats = [ImpactStats(runfolder.universe(f), run_dir=f.path, summary=f.summary, _folder=f) for f in folders]
+    for f, s in zip(folders, stats):          # every run checked before any is analysed
         s.run(start=len(f.atoms) - 1)
         out.setdefault(case_label(s.summary), []).append(s.fn_over_fc)
     return {k: np.concatenate(v) for k, v in out.items()}
@@ -77,6 +77,9 @@ def plot(pooled: dict[str, np.ndarray], path, bins: int = 40):
     edges = np.linspace(-lim, lim, bins + 1)
     fig, ax = plt.subplots(figsize=(4.8, 3.6))
     for case, fn in sorted(pooled.items(), key=_order):
+        if not fn.size:                  # no contact at the final frames: nothing to draw
+            ax.plot([], [], label=f"{case} (0 contacts)")
+            continue
         h, e = np.histogram(fn, bins=edges, density=True)
         ax.plot(0.5 * (e[1:] + e[:-1]), h, marker=".", label=f"{case} ({fn.size} contacts)")
     ax.axvline(0, color="grey", lw=0.6)

@@ -20,7 +20,8 @@ Rules (stated, and tested in tests/test_impact_stats.py):
 * same-/opposite-sign contacts from the per-atom charges q (``atoms.dump``); f_C = (N - N_0)/N_0
   with N_0 at the run's first frame (Eq. 32), whatever frames are analysed (``run(start=k)``);
   undefined (NaN) when N_0 = 0 (neutral runs);
-* Delta U / U0, U0 = 2 pi r_p^3 sigma0^2 / eps0 (Fig. 11b), from thermo ``v_uinter``;
+* Delta U / U0, U0 = 2 pi r_p^3 sigma0^2 / eps0 (Fig. 11b), from thermo ``v_uinter`` over the whole
+  log (a log.lammps that is missing, unreadable or ends before the dumps is an error);
 * R_g (Eq. 22) of the largest fragment at the final frame, in units of r_pc, and its
   mass-radius fractal dimension D_f (lammps_plugin.agglomerate.fractal_dimension) with its
   standard error, only where a mass-radius fit means something: the fragment holds at least
@@ -172,6 +173,7 @@ class ImpactStats(AnalysisBase):
         self.charges = folder.column("q")     # q_i [C] by atom index, first frame
         self.radii = folder.column("radius")  # collision radius r_pc,i [m] by atom index, first frame
         self.rpc = float(self.radii.mean())   # the collision radius (the mean one of a polydisperse run)
+        self._u = self._uinter()              # the log checked before any frame is read
         super().__init__(universe.trajectory, verbose=verbose)
 
     @classmethod
@@ -188,7 +190,12 @@ class ImpactStats(AnalysisBase):
             return super().run(*args, **kwargs)
         except runfolder.AnalysisError:
             raise
-        except ValueError as exc:    # MDAnalysis could not read a frame the scan let through
+        except ValueError as exc:    # MDAnalysis could not read a frame the scan let through?
+            tb = exc.__traceback__
+            while tb.tb_next is not None:
+                tb = tb.tb_next
+            if "MDAnalysis" not in tb.tb_frame.f_code.co_filename:     # not the reader's: a bug, shown as one
+                raise
             raise runfolder.AnalysisError(self.folder.atoms.path, f"a frame cannot be read ({exc})",
                                           "the file is damaged: restore it or run the run again") from None
 
@@ -259,7 +266,7 @@ class ImpactStats(AnalysisBase):
         for when in NAGG_TIMES_S:
             k = self.frame_at(when)
             row[f"n_agg_t{round(when * 1e6)}us"] = n_agg[k] if k is not None else nan
-        u = thermo_column(self.run_dir / "log.lammps", "v_uinter")
+        u = self._u
         U0 = 2 * math.pi * self.rp**3 * self.sigma0**2 / EPS0
         row["dU_over_U0"] = float((u[-1] - u[0]) / U0) if len(u) else nan
         labels = clusters.components(b, self.n)[1]
@@ -283,6 +290,24 @@ class ImpactStats(AnalysisBase):
         self.fn_over_fc = fn
         row["fn_over_fc_median"] = float(np.median(fn)) if fn.size else nan
         self._row = row
+
+    def _uinter(self) -> np.ndarray:
+        """Thermo ``v_uinter`` [J] over the whole run (empty if the deck logs none); a log that is
+        missing, unreadable or ends before the dumps' last step is an AnalysisError."""
+        log = self.run_dir / "log.lammps"
+        redo = "Delta U/U0 needs the run's whole thermo log: restore it or run the run again"
+        if not log.is_file():
+            raise runfolder.AnalysisError(log, "no such file", redo)
+        try:
+            t = thermo(self.run_dir)
+        except (ValueError, IndexError, KeyError) as exc:       # UnicodeDecodeError is a ValueError
+            raise runfolder.AnalysisError(log, f"cannot be read ({type(exc).__name__}: {exc})", redo) from None
+        steps = t.get("Step", np.zeros(0))
+        last = int(self.folder.atoms.steps[-1])
+        if not steps.size or steps[-1] < last:
+            ends = f"ends at step {int(steps[-1])}" if steps.size else "holds no thermo output"
+            raise runfolder.AnalysisError(log, f"its thermo {ends}, the dumps at step {last}: the log is cut off", redo)
+        return t.get("v_uinter", np.zeros(0))
 
     def row(self) -> dict:
         """The per-run scalar results (one row of a results table): the run's variables, t_end_s,
@@ -351,8 +376,8 @@ def _main(a):
         cli.check_output(a.csv, "--csv", inputs=folders)
     if a.plot:
         cli.check_output(a.plot, "--plot", inputs=folders, suffixes=cli.plot_suffixes())
-    stats = [ImpactStats(runfolder.universe(f), run_dir=f.path, summary=f.summary, _folder=f).run() for f in folders]
-    rows = [s.row() for s in stats]
+    stats = [ImpactStats(runfolder.universe(f), run_dir=f.path, summary=f.summary, _folder=f) for f in folders]
+    rows = [s.run().row() for s in stats]          # every run checked (dumps, summary, log) before any is analysed
     print(" ".join(f"{k:>11}" for k in KEYS))
     for r in rows:
         print(" ".join(f"{r[k]:>11.4g}" if isinstance(r[k], float) else f"{str(r[k]):>11}" for k in KEYS))

@@ -69,7 +69,8 @@ def index_of(ids: np.ndarray, wanted: np.ndarray, where="", what="names atom") -
     if np.any(bad):
         x = int(wanted[bad].flat[0])
         raise AnalysisError(where, f"{what} {x}, which atoms.dump does not hold ({ids_text(ids)})",
-                            "the dumps belong to different runs: put the run's own atoms.dump and contacts.dump together")
+                            "the dumps belong to different runs: put the run's own atoms.dump and contacts.dump "
+                            "together")
     return k
 
 
@@ -194,8 +195,7 @@ def _scan(data: bytes, path: Path, want: str | None) -> DumpScan:
                 raise AnalysisError(path, f"line {start_line} is {_short(ln)}, not 'ITEM: TIMESTEP': this is not a "
                                     "LAMMPS text dump", RUN_HINT)
             raise AnalysisError(path, f"line {start_line} is {_short(ln)} where the frame after step {steps[-1]} "
-                                "should begin ('ITEM: TIMESTEP'): the frame of step "
-                                f"{steps[-1]} holds more rows than its header says ({counts[-1]})", damaged)
+                                "should begin with 'ITEM: TIMESTEP'", damaged)
         header = []
         for _ in range(8):
             got = line()
@@ -206,7 +206,8 @@ def _scan(data: bytes, path: Path, want: str | None) -> DumpScan:
         try:
             step = int(header[0])
         except ValueError:
-            raise AnalysisError(path, f"line {start_line + 1} is {_short(header[0])}, not a step number", damaged) from None
+            raise AnalysisError(path, f"line {start_line + 1} is {_short(header[0])}, not a step number",
+                                damaged) from None
         if not header[1].startswith(b"ITEM: NUMBER OF "):
             raise AnalysisError(path, f"line {start_line + 2} (step {step}) is {_short(header[1])}, not "
                                 "'ITEM: NUMBER OF ATOMS' or 'ITEM: NUMBER OF ENTRIES'", damaged)
@@ -420,7 +421,8 @@ def load_summary(run_dir) -> dict:
     try:
         s = json.loads(path.read_text(encoding="utf-8"))
     except UnicodeDecodeError:
-        raise AnalysisError(path, "is not text (not UTF-8)", "the run's summary is damaged: run the run again") from None
+        raise AnalysisError(path, "is not text (not UTF-8)",
+                            "the run's summary is damaged: run the run again") from None
     except json.JSONDecodeError as exc:
         raise AnalysisError(path, f"is not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})",
                             "the run's summary is damaged: run the run again") from None
@@ -434,7 +436,8 @@ def check_summary(s, path) -> dict:
     if not isinstance(s, dict):
         raise AnalysisError(path, f"holds a JSON {type(s).__name__}, not a run summary (an object with status, "
                             "natoms, dt_s, variables)", "the run's summary is damaged: run the run again")
-    status = s.get("status")
+    # drivers before the status field wrote summary.json only at the end of a finished run
+    status = s.get("status", "ok")
     err = " ".join(str(s.get("error", "no error recorded")).split())
     if len(err) > 160:
         err = err[:157] + "..."
