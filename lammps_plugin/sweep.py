@@ -30,11 +30,13 @@ import shutil
 import signal
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
 # the one reader and writer of results tables; read_table and write_csv are re-exported here
-# because driver/study_report.py, benchmarks/ and postprocess/ import them from this module
+# only because driver/study_report.py (read_table) and benchmarks/two_sphere_energy.py
+# (write_csv) still import them from this module
 from .results_table import read_table, write_csv  # noqa: F401
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -763,14 +765,12 @@ def _check_writable_folder(path: Path, what: str) -> None:
 _OUT_TABLES = {"results.csv": "case", "theta_fr.csv": "vim"}
 
 
-class Plan(dict):
+class Plan(SimpleNamespace):
     """What a sweep would do now (:func:`prepare`): ``jobs`` (all), ``left`` (not in the
     table), ``todo`` (to run, after ``only`` and ``limit``), ``where`` ({name: (state,
     folder)} for ``todo``: "done" or "new", :func:`locate`), ``table`` (Path or None),
     ``recorded`` (the jobs the table holds, or whose finished folders exist), ``deck``,
     ``out``, ``defaults`` (the deck's variables)."""
-
-    __getattr__ = dict.__getitem__
 
 
 def prepare(spec: dict, source=None, table=None, retry_failed: bool = False, only: dict | None = None,

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from lammps_plugin import sweep
+from lammps_plugin.results_table import read_table
 
 TINY = {"tmax": 2e-6, "gap0": 1e-6, "dump_every": 400}
 
@@ -150,11 +151,11 @@ def test_a_study_resumes_from_its_committed_table(tmp_path):
     del s["uncharged_axes"]
     sweep.run_sweep(s, workers=1, progress=False, limit=1)
     first = (tmp_path / "study" / "runs.csv").read_text()
-    assert [r["name"] for r in sweep.read_table(tmp_path / "study" / "runs.csv").values()] == ["neutral__vim0.2"]
+    assert [r["name"] for r in read_table(tmp_path / "study" / "runs.csv").values()] == ["neutral__vim0.2"]
     shutil.rmtree(tmp_path / "sw")           # the run folders do not survive the session
     rows, agg = sweep.run_sweep(s, workers=1, progress=False)
     assert sorted(p.name for p in (tmp_path / "sw").iterdir() if p.is_dir()) == ["neutral__vim0.1"]
-    table = sweep.read_table(tmp_path / "study" / "runs.csv")
+    table = read_table(tmp_path / "study" / "runs.csv")
     assert list(table) == ["neutral__vim0.2", "neutral__vim0.1"]
     assert first.splitlines()[1] in (tmp_path / "study" / "runs.csv").read_text().splitlines()
     assert [a["vim"] for a in agg] == [0.1, 0.2] and all(a["n_runs"] == 1 for a in agg)

@@ -247,8 +247,9 @@ def test_a_run_folder_of_other_variables_is_refused_or_rerun_beside_it(tmp_path)
     p = cli(["same.json", "--dry-run"], tmp_path)                         # numbers compare as numbers
     assert p.returncode == 0 and p.stdout.startswith("neutral__vim0.2 done (neutral__vim0.2)"), p.stderr
 
-    p = cli(["s2.json", "--workers", "1", "--no-progress", "--rerun-changed"], tmp_path)
-    assert p.returncode == 0, p.stderr
+    p = cli(["s2.json", "--workers", "1", "--no-progress", "--rerun-changed", "--plot"], tmp_path)
+    assert p.returncode == 0 and p.stderr == "", p.stderr
+    assert f"{out / 'fig6_nagg_v0.2.png'}" in p.stdout.splitlines()[-1]   # Fig. 6 of this sweep's run
     assert snapshot(out / "neutral__vim0.2") == first                     # the old run kept as it was
     summary = json.loads((out / "neutral__vim0.2.rerun2" / "summary.json").read_text())
     assert float(summary["variables"]["tmax"]) == 2e-4
