@@ -43,15 +43,10 @@ def _one_line(msg: str) -> int:
     return 2
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with one error line (``error: ...``, exit 2) instead of usage + message."""
-
-    def error(self, message):
-        raise SystemExit(_one_line(f"{message} (see --help)"))
-
-
 def parse(argv):
-    p = _Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    from lammps_plugin.cli import Parser
+
+    p = Parser(prog="run.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("deck", nargs="?", help="LAMMPS input deck (default: inputs/impact.lmp)")
     p.add_argument("-var", "--var", nargs=2, action="append", metavar=("NAME", "VALUE"), default=[],
                    help="set a deck variable, as LAMMPS's -var (a VALUE may start with a minus sign)")
@@ -71,7 +66,7 @@ def parse(argv):
     args = p.parse_args(rest)
     args.var = [list(x) for x in pairs]
     if args.checkpoint_every < 0:
-        p.error(f"argument --checkpoint-every: {args.checkpoint_every}; allowed: >= 0")
+        p.error(f"argument --checkpoint-every: {args.checkpoint_every}; allowed: >= 0 (0: only at Ctrl-C)")
     return args
 
 

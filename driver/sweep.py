@@ -71,16 +71,10 @@ _bootstrap.reexec_in_venv()
 ROOT = _bootstrap.ROOT
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with its mistakes as one ``error:`` line (no usage block)."""
-
-    def error(self, message):
-        print(f"error: {message}; see {Path(sys.argv[0]).name} --help", file=sys.stderr)
-        sys.exit(2)
-
-
 def _parser():
-    p = _Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    from lammps_plugin.cli import Parser
+
+    p = Parser(prog="sweep.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("sweep", help="sweep description (JSON), relative to the working directory")
     p.add_argument("--workers", type=int, default=2, help="local worker processes (>= 1)")
     p.add_argument("--scheduler", help="dask.distributed scheduler address, or 'local' for a LocalCluster")

@@ -203,8 +203,12 @@ def test_a_negative_value_after_var_is_a_value(tmp_path):
     msg = one_error_line(drive(["-var", "vim", "-.5", "--out", tmp_path / "r"]))
     assert msg == "error: vim: value '-.5' is out of range; allowed: > 0 m/s"
     assert one_error_line(drive(["-var", "vim"])) == "error: -var needs NAME VALUE (e.g. -var vim 0.2)"
-    assert one_error_line(drive(["--frobnicate"])) == "error: unrecognized arguments: --frobnicate (see --help)"
-    assert one_error_line(drive(["--checkpoint-every", "x"])).startswith("error: argument --checkpoint-every")
+    assert one_error_line(drive(["--frobnicate"])) == ("error: --frobnicate: not an option or argument of run.py; "
+                                                       "see run.py --help")
+    assert one_error_line(drive(["--checkpoint-every", "x"])) == ("error: --checkpoint-every: invalid int value: "
+                                                                 "'x'; see run.py --help")
+    assert one_error_line(drive(["--checkpoint-every", "-1"])) == ("error: --checkpoint-every: -1; allowed: >= 0 "
+                                                                  "(0: only at Ctrl-C)")
 
 
 def test_paths_with_spaces_non_ascii_letters_and_another_working_directory(tmp_path):

@@ -124,7 +124,7 @@ def test_uncharged_axes_follow_the_value_of_charged_not_its_spelling(tmp_path):
     (["s.json", "--only", "vim=0.25"], "error: --only: vim = 0.25 is not in the sweep; allowed: 0.2"),
     (["s.json", "--workers", "-1"], "error: --workers: -1; allowed: >= 1"),
     (["s.json", "--workers", "0"], "error: --workers: 0; allowed: >= 1"),
-    (["s.json", "--workers", "two"], "error: argument --workers: invalid int value: 'two'; see sweep.py --help"),
+    (["s.json", "--workers", "two"], "error: --workers: invalid int value: 'two'; see sweep.py --help"),
     (["s.json", "--limit", "-1"], "error: --limit: -1; allowed: >= 0"),
     (["s.json", "--table", "nodir/t.csv"], "nodir/t.csv: its folder "),
     (["s.json", "--table", "s.json/t.csv"], "s.json/t.csv: its folder "),
@@ -133,7 +133,7 @@ def test_uncharged_axes_follow_the_value_of_charged_not_its_spelling(tmp_path):
     (["s.json", "--table", "latin1.json"], "latin1.json: not UTF-8 text; allowed: a results table"),
     (["s.json", "--plot", "--fig6-vim", "0.3"], "error: --fig6-vim: 0.3 is not a v_im of the sweep; allowed: 0.2"),
     (["s.json", "--fig6-vim", "0.2"], "error: --fig6-vim: given without --plot; allowed: with --plot"),
-    (["s.json", "--bogus"], "error: unrecognized arguments: --bogus; see sweep.py --help"),
+    (["s.json", "--bogus"], "error: --bogus: not an option or argument of sweep.py; see sweep.py --help"),
 ])
 def test_command_line_mistakes_are_one_line(tmp_path, args, message):
     write(tmp_path / "s.json", spec(tmp_path / "out"))

@@ -14,47 +14,14 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import re
-import sys
 import tempfile
 from pathlib import Path
 
+from ..cli import Parser, say  # noqa: F401  (the one-line convention of every command)
 from .runfolder import AnalysisError
 
 #: a run folder's own files, never overwritten by an analysis's output
 RUN_DATA_SUFFIXES = (".json", ".dump", ".lammps", ".restart", ".npz", ".data", ".lmp")
-
-
-def say(line: str) -> None:
-    """One error line on stderr (newlines inside a message are folded: one line, always)."""
-    print("error: " + " ".join(str(line).split()), file=sys.stderr, flush=True)
-
-
-class Parser(argparse.ArgumentParser):
-    """argparse with one-line errors: ``error: <option>: <fault>; see <prog> --help`` (exit 2),
-    and numbers such as ``-1e-4`` taken as values (argparse's own rule knows no exponents, and
-    would read ``--times -1e-4`` as a missing value followed by an unknown option)."""
-
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.I)
-
-    def error(self, message):
-        see = f"see {self.prog} --help"
-        m = re.match(r"argument ([^:]+): (.*)", message, re.S)
-        if m:
-            where, fault = m.group(1).split("/")[-1], m.group(2)
-        elif message.startswith("the following arguments are required: "):
-            where, fault = message.split(": ", 1)[1], "missing"
-        elif message.startswith("unrecognized arguments: "):
-            where, fault = message.split(": ", 1)[1], f"not an option or argument of {self.prog}"
-        else:
-            where, fault = "", message
-        text = f"{where}: {fault}" if where else fault
-        if ";" not in fault:
-            text += f"; {see}"
-        say(text)
-        self.exit(2)
 
 
 def parser(doc: str, prog: str) -> Parser:

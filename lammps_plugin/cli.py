@@ -1,0 +1,46 @@
+"""The command lines' one convention: every mistake is one line on stderr, ``error: ...``.
+
+    error: <option or file>: <fault>; <what is allowed or what to do>
+
+:class:`Parser` is ``argparse`` with its own errors (an unknown option, a missing argument, a
+value that is not a number) in that form (exit status 2), and numbers such as ``-2e-5`` taken
+as values.  Used by driver/run.py, driver/sweep.py and the analyses
+(:mod:`lammps_plugin.postprocess.cli` adds their run-folder checks).
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+
+
+def say(line: str) -> None:
+    """One error line on stderr (newlines inside a message are folded: one line, always)."""
+    print("error: " + " ".join(str(line).split()), file=sys.stderr, flush=True)
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``error: <option>: <fault>; see <prog> --help`` (exit 2),
+    and numbers such as ``-1e-4`` taken as values (argparse's own rule knows no exponents, and
+    would read ``--times -1e-4`` as a missing value followed by an unknown option)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.I)
+
+    def error(self, message):
+        see = f"see {self.prog} --help"
+        m = re.match(r"argument ([^:]+): (.*)", message, re.S)
+        if m:
+            where, fault = m.group(1).split("/")[-1], m.group(2)
+        elif message.startswith("the following arguments are required: "):
+            where, fault = message.split(": ", 1)[1], "missing"
+        elif message.startswith("unrecognized arguments: "):
+            where, fault = message.split(": ", 1)[1], f"not an option or argument of {self.prog}"
+        else:
+            where, fault = "", message
+        text = f"{where}: {fault}" if where else fault
+        if ";" not in fault:
+            text += f"; {see}"
+        say(text)
+        self.exit(2)
