@@ -35,8 +35,11 @@ def test_impact_summary(short_impact):
 def test_dumps_read_by_mdanalysis(short_impact):
     import MDAnalysis as mda
 
-    u = mda.Universe(str(short_impact / "atoms.dump"), format="LAMMPSDUMP",
-                     additional_columns=["radius"], lammps_coordinate_convention="unscaled")
+    # a dump has no masses: MDAnalysis says it guesses them (expected; masses are never used);
+    # the frame interval is given (10,000 steps of 2.5 ns = 25 us = 2.5e7 ps), so it guesses no dt
+    with pytest.warns(UserWarning, match="Guessed all Masses to 1.0"):
+        u = mda.Universe(str(short_impact / "atoms.dump"), format="LAMMPSDUMP", dt=2.5e7,
+                         additional_columns=["radius"], lammps_coordinate_convention="unscaled")
     assert u.atoms.n_atoms == 50
     assert len(u.trajectory) == 120000 // 10000 + 1
     ts = u.trajectory[0]
