@@ -110,7 +110,7 @@ def _float_or_none(x):
 def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: bool = True,
              chunks: int = 100, allow_large_dt: bool = False, keep_open: bool = False,
              inputs_dir: Path = INPUTS_DIR, setup_hook=None, checkpoint_every: int = 0,
-             resume: bool = False) -> RunResult:
+             resume: bool = False, handle_signals: bool = True) -> RunResult:
     """Run ``deck`` with ``variables`` (name -> value, like ``-var``) into ``out_dir``.
 
     ``setup_hook(lmp)`` is called just before the first ``run``.
@@ -122,6 +122,8 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
     ``resume``, as ``inputs/impact.lmp`` does); dumps are cut back to the checkpoint step and
     appended to; a finished run is refused.  Returns the folder and the summary; with
     ``keep_open`` the LAMMPS instance stays alive in ``result.lmp`` for inspection.
+    ``handle_signals`` (in the main thread): Ctrl-C and SIGTERM stop the run with a checkpoint
+    (:class:`StopRequest`); a caller that handles them itself (a sweep's worker) passes False.
     """
     variables = {k: str(v) for k, v in (variables or {}).items()}
     checkpoint = None
@@ -179,7 +181,7 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
         values.update(eta_pp=variables["eta_pp"], eta_pw=variables["eta_pw"])
 
     folder = RunFolder.claim(Path(out_dir) if out_dir else _new_run_dir(deck.stem), resume)
-    stop = StopRequest()
+    stop = StopRequest(active=handle_signals)
     try:
         if checkpoint is not None:
             _truncate_dumps(folder.path, checkpoint["step"])
@@ -226,9 +228,10 @@ class StopRequest:
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
-    def __init__(self):
+    def __init__(self, active: bool = True):
         self.requested = False
         self.coupling = None
+        self.active = active
         self._old = {}
 
     def _handler(self, signum, frame):
@@ -239,7 +242,7 @@ class StopRequest:
             self.coupling.request_halt()
 
     def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
+        if self.active and threading.current_thread() is threading.main_thread():
             for sig in self.SIGNALS:
                 self._old[sig] = signal.signal(sig, self._handler)
         return self

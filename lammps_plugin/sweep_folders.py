@@ -195,7 +195,7 @@ def _run_into(deck: Path, job: dict, folder: Path) -> dict | None:
         if legacy.is_dir():        # an older runner replaced this name on every failure: keep it
             os.rename(legacy, _free(folder.with_name(folder.name + ".failed")))
         try:
-            run_deck(deck, job["variables"], part, progress=False, checkpoint_every=0)
+            run_deck(deck, job["variables"], part, progress=False, checkpoint_every=0, handle_signals=False)
         except Exception as exc:
             if type(exc).__name__ == "RunInterrupted":     # Ctrl-C / SIGTERM: not a failure, not recorded
                 raise
