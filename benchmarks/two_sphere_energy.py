@@ -53,7 +53,7 @@ def main(argv=None):
             print(f"{f'kp={kp:g} {ch}':>16} " + " ".join(f"{r['bem']:7.4f}/{r['reference']:7.4f}" for r in sel))
     print(f"max relative difference BEM vs reference: {max(r['rel_diff'] for r in rows):.2e}")
     if a.csv:
-        from lammps_plugin.sweep import write_csv
+        from lammps_plugin.results_table import write_csv
 
         write_csv(a.csv, rows)
     if a.plot:

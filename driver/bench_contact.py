@@ -2,6 +2,8 @@
 """Cost of the contact model: the compiled Marshall-Li plugin against LAMMPS's granular jkr.
 
     python driver/bench_contact.py [--tmax 5e-4] [--repeats 3] [--full]
+    python driver/bench_contact.py --against OTHER.so [--repeats 3] [--full]
+    python driver/bench_contact.py --late-ab 40
 
 Side by side in one run, interleaved (marshall, lammps, marshall, ...) so that machine noise
 hits both alike, on the same scene: the neutral 50-particle impact (seed 1, 0.25 m/s,
@@ -22,6 +24,9 @@ neutral impact, interleaved (current, other, current, ...), each run in a proces
 `--repeats` runs of the first `--tmax` seconds each, and with `--full` also `--repeats` whole
 0.085 s runs (settle_window 0) each, followed by 400,000 more steps timed on their own: late in
 the run particles rest on the wall and their velocities decay toward the denormal range.
+`--late-ab N` measures, in one process, what flushing denormals on the whole thread (instead of
+inside the plugin's calls only) would save at the end of that run: N interleaved pairs of
+segments with and without FTZ+DAZ around LAMMPS's run.
 """
 from __future__ import annotations
 
@@ -29,6 +34,7 @@ import argparse
 import re
 import statistics
 import tempfile
+import time
 from pathlib import Path
 
 import _bootstrap  # noqa: E402
@@ -63,9 +69,14 @@ def main(argv=None):
     p.add_argument("--full-native", action="store_true")
     p.add_argument("--against", type=Path, metavar="OTHER.so",
                    help="time the current build of the plugin against this one instead")
+    p.add_argument("--late-ab", type=int, metavar="N", default=0,
+                   help="instead: after a whole neutral run, N pairs of 10,000-step segments with the "
+                        "host's MXCSR as it is and with FTZ+DAZ set for the whole segment")
     args = p.parse_args(argv)
     if args.against:
         return against(args)
+    if args.late_ab:
+        return late_ab(args.late_ab)
     from lammps_plugin.runner import INPUTS_DIR, run_deck
 
     deck = INPUTS_DIR / "impact.lmp"
@@ -205,6 +216,57 @@ def against(args):
                 print(f"{'':>26} {name} at 0.085 s: denormal v/omega/f/torque components "
                       f"{r['v denormal']}/{r['omega denormal']}/{r['f denormal']}/{r['torque denormal']}, "
                       f"velocity components with dt*v denormal {r['dt*v denormal']}")
+
+
+def late_ab(pairs: int, segment: int = 10000):
+    """What flushing denormals everywhere on the thread (as the plugin did before it scoped the
+    mode to its own functions) would save late in a run: the neutral impact run to 0.085 s
+    (settle_window 0) with the current build, then `pairs` pairs of segments, one with the
+    host's MXCSR as it is (IEEE: the plugin flushes inside its own calls only), one with FTZ +
+    DAZ set around the whole LAMMPS run (nve/sphere and LAMMPS's bookkeeping flushed too), in
+    alternating order, in one process: us/step of each (CPU time), and their ratio per pair."""
+    import ctypes
+    import subprocess
+
+    import numpy as np
+
+    from lammps_plugin import contact_plugin
+    from lammps_plugin.runner import INPUTS_DIR, run_deck
+
+    variables = {"vim": 0.25, "gap0": 1e-6, "settle_window": 0, "charged": 0, "contact": "marshall",
+                 "tmax": 0.085, "dump_every": 400000, "thermo_every": 400000}
+    with tempfile.TemporaryDirectory() as d:
+        src, lib = Path(d) / "csr.c", Path(d) / "libcsr.so"
+        src.write_text('#include <xmmintrin.h>\nextern "C" unsigned get_csr(void) { return _mm_getcsr(); }\n'
+                       'extern "C" void set_csr(unsigned v) { _mm_setcsr(v); }\n')
+        subprocess.run([contact_plugin._compiler(), "-O2", "-shared", "-fPIC", "-x", "c++", str(src), "-o",
+                        str(lib)], check=True)
+        csr = ctypes.CDLL(str(lib))
+        csr.get_csr.restype = ctypes.c_uint
+        csr.get_csr.argtypes, csr.set_csr.argtypes = [], [ctypes.c_uint]
+        r = run_deck(INPUTS_DIR / "impact.lmp", variables, Path(d) / "run", progress=False, keep_open=True)
+        L = r.lmp
+        n, dt, tiny = L.get_natoms(), L.extract_global("dt"), np.finfo(float).tiny
+        v = np.array(L.numpy.extract_atom("v")[:n]).ravel()
+        host = csr.get_csr()
+        per = {"ieee": [], "ftz": []}
+        L.command(f"run {segment} post no")
+        for k in range(pairs):
+            for mode in ("ieee", "ftz") if k % 2 == 0 else ("ftz", "ieee"):
+                csr.set_csr(host | 0x8040 if mode == "ftz" else host)
+                c0 = time.process_time()
+                L.command(f"run {segment} post no")
+                per[mode].append(1e6 * (time.process_time() - c0) / segment)
+                csr.set_csr(host)
+        L.close()
+    ratios = [a / b for a, b in zip(per["ieee"], per["ftz"])]
+    print(f"neutral impact at 0.085 s, current build; {int(((v != 0) & (np.abs(v * dt) < tiny)).sum())} of "
+          f"{v.size} velocity components have a denormal dt*v; {pairs} pairs of {segment}-step segments, "
+          "CPU us/step:")
+    print(f"  host IEEE (plugin flushes inside its calls only): median {statistics.median(per['ieee']):.3f}")
+    print(f"  FTZ+DAZ around the whole run (the old behaviour): median {statistics.median(per['ftz']):.3f}")
+    q = statistics.quantiles(ratios, n=4)
+    print(f"  ratio IEEE/FTZ per pair: median {statistics.median(ratios):.3f}, quartiles {q[0]:.3f}-{q[2]:.3f}")
 
 
 if __name__ == "__main__":

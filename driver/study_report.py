@@ -36,7 +36,7 @@ def ok_rows(path: Path) -> list[dict]:
     """The table's finished rows; D_f re-judged by the analysis's current criterion (rows written
     before DF_MAX_SE existed carry a fit that the criterion now rejects)."""
     from lammps_plugin.postprocess.impact_stats import DF_MAX_SE
-    from lammps_plugin.sweep import read_table
+    from lammps_plugin.results_table import read_table
 
     rows = [r for r in read_table(path).values() if r.get("status") == "ok"] if path.exists() else []
     for r in rows:
@@ -80,7 +80,9 @@ def _label(case: str) -> str:
 
 
 def study_tables(rows, out: Path) -> list[str]:
-    from lammps_plugin.sweep import _case_order, aggregate, plot
+    from lammps_plugin.postprocess.sweep_plots import plot
+    from lammps_plugin.results_table import case_order as _case_order
+    from lammps_plugin.sweep import aggregate
 
     lines = []
     agg = aggregate(rows)

@@ -39,3 +39,14 @@ def write_csv(path, rows: list[dict]) -> None:
         w.writeheader()
         w.writerows(rows)
     os.replace(tmp, path)
+
+
+def case_order(case: str):
+    """Sort key of a study's case names in its tables and figures: ``neutral`` first, then the
+    ``kp<kappa_p>`` cases by kappa_p, then any other name."""
+    if case == "neutral":
+        return (0, 0.0, case)
+    try:
+        return (1, float(case[2:]), case) if case.startswith("kp") else (2, 0.0, case)
+    except ValueError:
+        return (2, 0.0, case)

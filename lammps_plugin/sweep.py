@@ -21,6 +21,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from .results_table import case_order as _case_order
+
 # the one reader and writer of results tables; read_table and write_csv are re-exported here
 # only because driver/study_report.py (read_table) and benchmarks/two_sphere_energy.py
 # (write_csv) still import them from this module
@@ -391,23 +393,3 @@ def failed_runs(out) -> list[dict]:
     from .results_table import read_rows
 
     return [r for r in read_rows(Path(out) / "results.csv") if r.get("status") == "failed"]
-
-
-def _case_order(case: str):
-    """Neutral first, then kp cases by kappa_p, then any other name."""
-    if case == "neutral":
-        return (0, 0.0, case)
-    try:
-        return (1, float(case[2:]), case) if case.startswith("kp") else (2, 0.0, case)
-    except ValueError:
-        return (2, 0.0, case)
-
-
-def __getattr__(name):
-    """The plots moved to :mod:`lammps_plugin.postprocess.sweep_plots`; ``plot`` is still
-    imported from here by driver/study_report.py."""
-    if name in ("plot", "plot_nagg", "_label", "_errorbar_plot"):
-        from .postprocess import sweep_plots
-
-        return getattr(sweep_plots, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -2,8 +2,8 @@
 numbers show what the report claims — errors fall with resolution, each measured error is
 below its stated tolerance or bound, timings are positive — read back from the written report.
 
-The quick report is built once (~1-2 min); its rows also come back unformatted (``tables``)
-where the report's three-decimal formatting would hide a small positive time.
+The quick report is built once (1-4 min on 2 busy cores); its rows also come back unformatted
+(``tables``) where the report's three-decimal formatting would hide a small positive time.
 """
 import math
 import re
@@ -56,16 +56,17 @@ def report(tmp_path_factory):
     # the resolution tables go below the packing's and the pair's resolution limit on purpose
     # (72 and 200 nodes at gaps of 0.06 r_p): the solver warns there, and only there
     with pytest.warns(BEMResolutionWarning) as rec:
-        text = accuracy_report.build(out, quick=True, tables=tables)
-    return dict(dir=out, text=text, md=parse(text), tables=tables, warned=[str(w.message) for w in rec])
+        accuracy_report.build(out, quick=True, tables=tables)
+    text = (out / "accuracy_report.md").read_text()    # the tests read what a user reads
+    warned = [str(w.message) for w in rec if issubclass(w.category, BEMResolutionWarning)]
+    return dict(dir=out, text=text, md=parse(text), tables=tables, warned=warned)
 
 
 def table(report, section, k=0):
     return report["md"][section][k]
 
 
-def test_report_written_and_warned_where_under_resolved(report):
-    assert (report["dir"] / "accuracy_report.md").read_text() == report["text"]
+def test_warned_where_under_resolved(report):
     warned = {re.search(r"n_patches = (\d+)", m).group(1) for m in report["warned"]}
     assert warned == {"72", "200"}, report["warned"]     # never at the default 392 or above
     assert "nan" not in report["text"].lower()

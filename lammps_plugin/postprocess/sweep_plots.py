@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..sweep import _case_order
+from ..results_table import case_order as _case_order
 
 
 def _label(case: str) -> str:
