@@ -20,10 +20,11 @@ models, and kappa_p = 10 0.085 s (392 patches, bem_every 20, bem_adapt 3e-3) wit
 
 `--against OTHER.so` instead times two builds of the plugin, the current sources' and OTHER.so
 (an older build: the cache keeps every one under .venv/share/marshall_plugin/<hash>/), on the
-neutral impact, interleaved (current, other, current, ...), each run in a process of its own:
-`--repeats` runs of the first `--tmax` seconds each, and with `--full` also `--repeats` whole
-0.085 s runs (settle_window 0) each, followed by 400,000 more steps timed on their own: late in
-the run particles rest on the wall and their velocities decay toward the denormal range.
+neutral impact, each run in a process of its own, the two of a round at the same time on two
+CPUs (swapped every round): `--repeats` rounds of the first `--tmax` seconds, and with `--full`
+also `--repeats` rounds of whole 0.085 s runs (settle_window 0), followed by 400,000 more steps
+timed on their own: late in the run particles rest and their velocities decay toward the
+denormal range.
 `--late-ab N` measures, in one process, what flushing denormals on the whole thread (instead of
 inside the plugin's calls only) would save at the end of that run: N interleaved pairs of
 segments with and without FTZ+DAZ around LAMMPS's run.
@@ -133,9 +134,9 @@ def main(argv=None):
 
 # one run with a given build, in a process of its own: LAMMPS loads plugins RTLD_GLOBAL, so in one
 # process the first build loaded would also serve every later one's styles.  Prints us/step of
-# LAMMPS's loop (wall) and of the process's CPU time (robust to other jobs on a shared machine);
-# with `late` > 0 also of `late` steps run after the deck's end, and how many per-atom values are
-# denormal (|x| < DBL_MIN), or tiny enough that nve/sphere's dt*v is
+# LAMMPS's loop (wall) and of the process's CPU time; with `late` > 0 also of `late` steps run
+# after the deck's end, and how many per-atom values are denormal (|x| < DBL_MIN), or tiny
+# enough that nve/sphere's dt*v is
 _ONE_RUN = """
 import json, re, sys, time
 from pathlib import Path
@@ -167,8 +168,12 @@ print(json.dumps(res))
 
 
 def against(args):
-    """us/step of the neutral impact with the current plugin build and with ``args.against``."""
+    """us/step of the neutral impact with the current plugin build and with ``args.against``:
+    the two runs of a round at the same time, each pinned to a CPU of its own and the CPUs
+    swapped every round, so that other work on a shared machine slows both alike (one after
+    the other where fewer than 2 CPUs are available); the ratio is taken per round."""
     import json
+    import os
     import subprocess
     import sys
 
@@ -178,39 +183,51 @@ def against(args):
     if not other.is_file():
         raise SystemExit(f"--against: no file {other}")
     builds = {"current": contact_plugin.plugin_path().resolve(), "other": other}
+    cpus = sorted(os.sched_getaffinity(0))[:2]
     base = {"vim": 0.25, "gap0": 1e-6, "settle_window": 0, "charged": 0, "contact": "marshall"}
     cases = {f"first {args.tmax:g} s": ({"tmax": args.tmax, "dump_every": 100000, "thermo_every": 100000}, 0)}
     if args.full:
         cases["whole 0.085 s"] = ({"tmax": 0.085, "dump_every": 400000, "thermo_every": 400000}, 400000)
     got = {(c, b): [] for c in cases for b in builds}
+
+    def start(so, variables, out, late, cpu):
+        pin = (lambda: os.sched_setaffinity(0, {cpu})) if cpu is not None else None
+        return subprocess.Popen([sys.executable, "-c", _ONE_RUN, str(so), json.dumps(variables), str(out), str(late)],
+                                stdout=subprocess.PIPE, text=True, preexec_fn=pin)
+
     with tempfile.TemporaryDirectory() as d:
         for k, (case, (extra, late)) in enumerate(cases.items()):
             warm = k == 0    # round 0 warms the caches (numba, page cache), discarded
             for rep in range(args.repeats + warm):
-                for name, so in builds.items():
-                    res = subprocess.run([sys.executable, "-c", _ONE_RUN, str(so), json.dumps({**base, **extra}),
-                                          str(Path(d) / f"{name}-{k}-{rep}"), str(late)],
-                                         capture_output=True, text=True, check=True)
+                runs = {}
+                for j, (name, so) in enumerate(builds.items()):
+                    cpu = cpus[(j + rep) % 2] if len(cpus) == 2 else None
+                    runs[name] = start(so, {**base, **extra}, Path(d) / f"{name}-{k}-{rep}", late, cpu)
+                    if cpu is None:
+                        runs[name].wait()
+                for name, proc in runs.items():
+                    out, _ = proc.communicate()
+                    if proc.returncode:
+                        raise SystemExit(f"the {name} run failed (exit {proc.returncode})")
                     if rep or not warm:
-                        got[case, name].append(json.loads(res.stdout.strip().splitlines()[-1]))
+                        got[case, name].append(json.loads(out.strip().splitlines()[-1]))
     for name, so in builds.items():
         print(f"{name:>8}: {so}")
-    print(f"neutral impact, seed 1, 0.25 m/s, contact marshall; median of {args.repeats}, interleaved, one "
-          "process per run; us/step of LAMMPS's loop (wall) and of the process's CPU time")
-    print(f"{'case':>26} {'wall cur':>9} {'other':>7} {'cur/other':>10} {'CPU cur':>8} {'other':>7} "
-          f"{'cur/other':>10}   CPU runs: current | other")
+    how = f"at once on CPUs {cpus[0]} and {cpus[1]}, swapped each round" if len(cpus) == 2 else "one after the other"
+    print(f"neutral impact, seed 1, 0.25 m/s, contact marshall; {args.repeats} rounds, the two runs of a round {how}; "
+          "us/step of LAMMPS's loop, median over rounds, and the ratio current/other per round")
+    print(f"{'case':>26} {'current':>8} {'other':>8} {'ratio: median':>14} {'min':>6} {'max':>6}")
 
-    def line(label, rows_c, rows_o, wall, cpu):
-        wc, wo = (statistics.median(r[wall] for r in rows) for rows in (rows_c, rows_o))
-        cc, co = (statistics.median(r[cpu] for r in rows) for rows in (rows_c, rows_o))
-        runs = " ".join(f"{r[cpu]:.2f}" for r in rows_c) + " | " + " ".join(f"{r[cpu]:.2f}" for r in rows_o)
-        print(f"{label:>26} {wc:9.2f} {wo:7.2f} {wc / wo:10.3f} {cc:8.2f} {co:7.2f} {cc / co:10.3f}   {runs}",
-              flush=True)
+    def line(label, key, rows_c, rows_o):
+        ratios = [c[key] / o[key] for c, o in zip(rows_c, rows_o)]
+        print(f"{label:>26} {statistics.median(r[key] for r in rows_c):8.3f} "
+              f"{statistics.median(r[key] for r in rows_o):8.3f} {statistics.median(ratios):14.3f} "
+              f"{min(ratios):6.3f} {max(ratios):6.3f}", flush=True)
 
     for case, (_, late) in cases.items():
-        line(case, got[case, "current"], got[case, "other"], "loop", "cpu")
+        line(case, "loop", got[case, "current"], got[case, "other"])
         if late:
-            line(f"{late} steps after 0.085 s", got[case, "current"], got[case, "other"], "late loop", "late cpu")
+            line(f"{late} steps after 0.085 s", "late loop", got[case, "current"], got[case, "other"])
             for name in builds:
                 r = got[case, name][-1]
                 print(f"{'':>26} {name} at 0.085 s: denormal v/omega/f/torque components "

@@ -22,9 +22,12 @@ namespace MarshallLaw {
    Such values are zero for any SI quantity of this model.  With denormal inputs read as 0
    (DAZ) and results flushed to 0 (FTZ) the forces, torques and histories the plugin writes
    are never denormal, so the velocities nve/sphere integrates from them stop decaying at a
-   tiny normal value (measured at the end of the 85 ms neutral impact: no denormal v, omega,
-   f or torque; 20 of the 150 velocity components below 1e-200 m/s, whose position increments
-   dt v are denormal products in nve/sphere -- they leave x unchanged and cost ~1 ns each).
+   tiny normal value.  Measured at the end of the 85 ms neutral impact: no denormal v, omega,
+   f or torque; 10 resting spheres roll (v = r omega) at ~1e-300 m/s with exactly zero force
+   and torque in x and y, and nve/sphere's position increments dt v of these 20 velocity
+   components are denormal products (x stays unchanged) in the host's IEEE arithmetic: ~4 %
+   of a late step, ~5 % of the whole run, nothing in its first 2 ms (driver/bench_contact.py
+   --against, --late-ab); flushing on the whole thread, as before, hid them.
 
    The mode is the calling thread's, shared with everything else in the process (LAMMPS's
    other styles, Python, numpy, the numba BEM of a fix external callback), so it is set on
