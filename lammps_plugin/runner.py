@@ -292,11 +292,12 @@ class RunFolder:
     @classmethod
     def refuse_if_live(cls, path: Path) -> None:
         """A run alive in ``path`` (its lock held) says so before anything else is checked."""
-        if (Path(path) / cls.LOCK).exists():
-            probe = cls(Path(os.path.abspath(path)), False)
-            probe._acquire()
-            probe._lock.close()
-            probe._lock = None
+        from .locks import holder
+
+        who = holder(Path(path) / cls.LOCK)
+        if who is not None:
+            raise DeckError(f"out: another run is writing into {os.path.abspath(path)}"
+                            + (f" (pid {who})" if who else "") + "; wait for it to end, or choose another --out")
 
     def _acquire(self):
         import fcntl

@@ -311,7 +311,7 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
             try:
                 for fut in tqdm(as_completed(futures), total=len(todo), desc="runs", disable=not progress):
                     try:
-                        row = fut.result()
+                        _take(fut, futures[fut], finished, failed_row, skipped)
                     except BrokenProcessPool:
                         busy = [j["name"] for j in todo if j["name"] not in rows and plan.where[j["name"]][0] == "new"
                                 and _claim(plan.where[j["name"]][1]).exists()]   # a dead run leaves its claim
@@ -319,14 +319,6 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
                         raise SweepCrashed("a worker process died abruptly (a crash or out of memory) while running "
                                          + (", ".join(busy) or "a run") + f"; {recorded()} runs recorded; rerun the "
                                          "same command to continue (with --workers 1 to see which run)") from None
-                    except SweepError as exc:   # a folder in the way found late (another sweep): not run
-                        skipped.append(str(exc))
-                        continue
-                    except Exception as exc:
-                        if type(exc).__name__ == "RunInterrupted":
-                            raise KeyboardInterrupt from None
-                        row = failed_row(futures[fut], exc)
-                    finished(row)
                 ex.shutdown(wait=True)
             except KeyboardInterrupt:
                 _stop_pool(ex)
@@ -346,6 +338,27 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
         raise SweepError(skipped[0] + (f" ({len(skipped) - 1} more runs not run for the same kind of reason)"
                                        if len(skipped) > 1 else ""))
     return ok, agg
+
+
+def _take(fut, job, finished, failed_row, skipped) -> None:
+    """One finished run (a pool's or Dask's future): its row recorded (``finished``); a run that
+    raised recorded as a failed row; a folder in the way found late (another sweep) not run but
+    said at the end (``skipped``); an interrupted run a KeyboardInterrupt; a dead worker pool's
+    error passed on."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        row = fut.result()
+    except BrokenProcessPool:
+        raise
+    except SweepError as exc:
+        skipped.append(str(exc))
+        return
+    except Exception as exc:
+        if type(exc).__name__ == "RunInterrupted":
+            raise KeyboardInterrupt from None
+        row = failed_row(job, exc)
+    finished(row)
 
 
 def _run_dask(scheduler, workers, deck, out, todo, rerun_changed, progress, finished, failed_row, recorded, skipped):
@@ -369,16 +382,7 @@ def _run_dask(scheduler, workers, deck, out, todo, rerun_changed, progress, fini
         fl = client.map(run_one, [deck] * n, [str(out)] * n, todo, [rerun_changed] * n, pure=False)
         futures = dict(zip(fl, todo))
         for fut in tqdm(as_completed(fl), total=n, desc="runs", disable=not progress):
-            try:
-                row = fut.result()
-            except SweepError as exc:
-                skipped.append(str(exc))
-                continue
-            except Exception as exc:
-                if type(exc).__name__ == "RunInterrupted":
-                    raise KeyboardInterrupt from None
-                row = failed_row(futures[fut], exc)
-            finished(row)
+            _take(fut, futures[fut], finished, failed_row, skipped)
     except KeyboardInterrupt:
         client.cancel(list(futures))
         raise SweepInterrupted(recorded()) from None

@@ -44,21 +44,16 @@ def _claim(folder: Path) -> Path:
 
 def _claim_holder(claim: Path) -> str | None:
     """Who holds the lock on a claim (a live run), or None."""
-    try:
-        fh = open(claim, "r")
-    except OSError:
+    from .locks import holder
+
+    text = holder(claim)
+    if text is None:
         return None
-    with fh:
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            try:
-                who = json.loads(fh.read() or "{}").get("pid")
-            except ValueError:
-                who = None
-            return f"process {who}" if who else "another process"
-        fcntl.flock(fh, fcntl.LOCK_UN)
-    return None
+    try:
+        who = json.loads(text or "{}").get("pid")
+    except (ValueError, AttributeError):
+        who = None
+    return f"process {who}" if who else "another process"
 
 
 def _partial_fault(folder: Path, holding_claim: bool = False) -> str | None:

@@ -121,3 +121,18 @@ def check_output(path, option: str, inputs=(), suffixes: tuple[str, ...] | None 
     if p.exists() and not os.access(p, os.W_OK):
         raise AnalysisError(where, "exists and cannot be written", "give another file name")
     return p
+
+
+def open_runs(a) -> list:
+    """The run folders ``a.runs``, every one checked (:func:`runfolder.load_run`) before any work,
+    and the outputs ``a.csv`` / ``a.plot`` (where the command has them) checked writable and none
+    of the runs' own files (:func:`check_output`)."""
+    from . import runfolder
+
+    folders = [runfolder.load_run(r) for r in a.runs]
+    if getattr(a, "csv", None):
+        check_output(a.csv, "--csv", inputs=folders)
+    if getattr(a, "plot", None):
+        check_output(a.plot, "--plot", inputs=folders, suffixes=plot_suffixes())
+    return folders
+

@@ -104,11 +104,7 @@ def _main(a):
     from . import cli
     from ..results_table import write_csv
 
-    folders = [runfolder.load_run(r) for r in a.runs]      # every folder checked before any work
-    if a.csv:
-        cli.check_output(a.csv, "--csv", inputs=folders)
-    if a.plot:
-        cli.check_output(a.plot, "--plot", inputs=folders, suffixes=cli.plot_suffixes())
+    folders = cli.open_runs(a)
     pooled = collect(folders)
     rows = summarize(pooled)
     print(f"{'case':>14} {'contacts':>8} {'mean Fn/FC':>11} {'std':>9} {'compressive':>11} {'|Fn|/FC p95':>11}")

@@ -371,11 +371,7 @@ def _main(a):
     from . import cli
     from ..results_table import write_csv
 
-    folders = [runfolder.load_run(r) for r in a.runs]      # every folder checked before any work
-    if a.csv:
-        cli.check_output(a.csv, "--csv", inputs=folders)
-    if a.plot:
-        cli.check_output(a.plot, "--plot", inputs=folders, suffixes=cli.plot_suffixes())
+    folders = cli.open_runs(a)
     stats = [ImpactStats(runfolder.universe(f), run_dir=f.path, summary=f.summary, _folder=f) for f in folders]
     rows = [s.run().row() for s in stats]          # every run checked (dumps, summary, log) before any is analysed
     print(" ".join(f"{k:>11}" for k in KEYS))

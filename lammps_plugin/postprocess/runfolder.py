@@ -374,21 +374,12 @@ def _frames_count(path: Path) -> int:
 def running(run_dir) -> str | None:
     """'pid N' (or 'a process') if a live run holds the folder's ``run.lock`` (the runner's
     exclusive flock while it writes the folder), else None.  Only looks: takes no lock it keeps."""
-    import fcntl
+    from ..locks import holder
 
-    lock = Path(run_dir) / "run.lock"
-    try:
-        fh = open(lock, "r")
-    except OSError:
+    who = holder(Path(run_dir) / "run.lock")
+    if who is None:
         return None
-    with fh:
-        try:
-            fcntl.flock(fh, fcntl.LOCK_SH | fcntl.LOCK_NB)
-        except OSError:
-            who = fh.read().strip()
-            return f"pid {who}" if who.isdigit() else "a process"
-        fcntl.flock(fh, fcntl.LOCK_UN)
-    return None
+    return f"pid {who}" if who.isdigit() else "a process"
 
 
 RESUME = "resume it (python3 driver/run.py DECK --out RUN --resume) or run it again"
