@@ -432,7 +432,9 @@ def test_histories_follow_their_atoms_through_sorting(tmp_path):
     """LAMMPS's spatial sort every 50 steps (reorders the local atoms, hence the per-atom
     history arrays) changes nothing but the summation order: 20 us into an impact (contacts
     sliding, rolling, on the wall) positions agree to 1e-12 of the agglomerate size and every
-    pair force to 1e-9 of F_C, where a history lost at a reordering would reset its spring."""
+    pair force to 1e-6 of F_C (compute pair/local recomputes the force from the current state:
+    a 1e-16 m difference of position moves it by k_n 1e-16 m ~ 1.5e-13 N = 3e-7 F_C), where a
+    history lost at a reordering would reset its spring (a change of order F_t ~ 1e-8 N)."""
     from lammps_plugin.runner import run_deck
 
     base = {"vim": 0.25, "gap0": 1e-7, "tmax": 2e-5, "settle_window": 0, "dump_every": 100000,
@@ -455,7 +457,7 @@ def test_histories_follow_their_atoms_through_sorting(tmp_path):
     assert np.abs(x1 - x0).max() < 1e-12 * 1e-4
     np.testing.assert_array_equal(r1[:, :2], r0[:, :2])
     assert (r0[:, 4] > 0).sum() > 10
-    np.testing.assert_allclose(r1[:, 3:], r0[:, 3:], rtol=0, atol=1e-9 * 4.854e-7)
+    np.testing.assert_allclose(r1[:, 3:], r0[:, 3:], rtol=0, atol=1e-6 * 4.854e-7)
 
 
 def test_unknown_contact_model_is_refused(tmp_path):

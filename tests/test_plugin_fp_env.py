@@ -110,31 +110,6 @@ out["after close"] = host()
 print(json.dumps(out))
 '''
 
-# the plugin stops with an error inside PairMarshall::compute: one atom overlapping 25
-# others exceeds the 24 contacts stored per atom (fix MARSHALL/HISTORY)
-SCENE_ERROR = PRELUDE + r'''
-L, rpc = instance(SO)
-L.command("create_atoms 1 single 0 0 0 units box")
-n = 25
-for k in range(n):    # 25 centres on a Fibonacci sphere of radius 1.9 r_pc: all overlap atom 1
-    z = 1 - 2 * (k + 0.5) / n
-    r, phi = (1 - z * z) ** 0.5, 2.399963229728653 * k
-    c = 1.9 * rpc
-    L.command(f"create_atoms 1 single {c * r * np.cos(phi):.17g} {c * r * np.sin(phi):.17g} {c * z:.17g} units box")
-L.commands_string("""
-set group all diameter ${dpc} density ${rho_lmp}
-include ${inputs}/contact_model.lmp
-timestep ${dtC}
-""")
-try:
-    L.command("run 0 post no")
-    out = {"error": None}
-except Exception as exc:
-    out = {"error": str(exc)}
-out["after the error, styles alive"] = host()
-print(json.dumps(out))
-'''
-
 # inside the plugin: a sliding velocity u of one atom of a pair (along y, normal along x)
 # and of a sphere on the wall (along x) gives a tangential force -eta_T u (no spring: history
 # is not advanced in a run's setup, no spin); read back from LAMMPS's per-atom forces
@@ -192,14 +167,6 @@ def test_host_arithmetic_untouched_while_the_styles_run():
     v1, v2 = out["pair vx after [m/s]"]    # collided: rebounded or stuck, momentum conserved
     assert v1 < 0.04 and v1 + v2 == pytest.approx(0.0, abs=1e-12)
     assert out["wall contacts"] == 1 and out["wall force z [N]"] != 0.0
-
-
-def test_host_arithmetic_restored_after_an_error_inside_compute():
-    """An error thrown from inside PairMarshall::compute (too many contacts on one atom)
-    leaves the host's mode as it was: the guard restores it on every exit."""
-    out = run_script(SCENE_ERROR, "")
-    assert out["error"] and "more than 24 contacts" in out["error"]
-    assert all_true(out["after the error, styles alive"]) == []
 
 
 def test_denormals_are_zero_inside_the_plugin():

@@ -4,6 +4,7 @@
 
 #include "atom.h"
 #include "comm.h"
+#include "domain.h"
 #include "error.h"
 #include "force.h"
 #include "memory.h"
@@ -40,6 +41,8 @@ FixWallMarshall::FixWallMarshall(LAMMPS *lmp, int narg, char **arg) :
   maxexchange = 1 + NHIST;
   ncontact_now = 0;
   fz_now = 0.0;
+  reduced = 0;
+  total[0] = total[1] = 0.0;
 
   grow_arrays(atom->nmax);
   atom->add_callback(Atom::GROW);
@@ -63,11 +66,15 @@ int FixWallMarshall::setmask()
 
 void FixWallMarshall::init()
 {
-  if (comm->nprocs > 1)
-    error->all(FLERR, "fix wall/marshall runs on one MPI rank only ({} ranks given)", comm->nprocs);
-  auto pair = dynamic_cast<PairMarshall *>(force->pair);
+  if (domain->zperiodic)
+    error->all(FLERR, "fix wall/marshall: the box is periodic in z; a wall at z = {} needs "
+               "boundary ... f or s in z", z0);
+  // pair_style marshall itself or as a sub-style of pair hybrid(/overlay); pair_match
+  // returns it by its style name, so the cast is safe
+  auto pair = static_cast<PairMarshall *>(force->pair_match("marshall", 0));
   if (!pair)
-    error->all(FLERR, "fix wall/marshall needs pair_style marshall (the particle's material comes from its pair_coeff I I)");
+    error->all(FLERR, "fix wall/marshall needs pair_style marshall, alone or once in pair hybrid "
+               "(the particle's material comes from its pair_coeff I I)");
   const int n = atom->ntypes;
   delete[] mat;
   mat = new Material[n + 1];
@@ -99,6 +106,7 @@ void FixWallMarshall::post_force(int /*vflag*/)
   static const double nvec[3] = {0.0, 0.0, 1.0};    // from the wall to the particle
   ncontact_now = 0;
   fz_now = 0.0;
+  reduced = 0;
 
   for (int i = 0; i < nlocal; i++) {
     if (!(mask[i] & groupbit)) continue;
@@ -128,14 +136,25 @@ void FixWallMarshall::post_force(int /*vflag*/)
   }
 }
 
+/* sums over all ranks, once per force evaluation (thermo asks every rank alike) */
+void FixWallMarshall::reduce()
+{
+  if (reduced) return;
+  const double mine[2] = {(double) ncontact_now, fz_now};
+  MPI_Allreduce(mine, total, 2, MPI_DOUBLE, MPI_SUM, world);
+  reduced = 1;
+}
+
 double FixWallMarshall::compute_scalar()
 {
-  return ncontact_now;
+  reduce();
+  return total[0];
 }
 
 double FixWallMarshall::compute_vector(int n)
 {
-  return n == 0 ? (double) ncontact_now : fz_now;
+  reduce();
+  return total[n];
 }
 
 void FixWallMarshall::grow_arrays(int nmax)

@@ -47,8 +47,11 @@ class FixWallMarshall : public Fix {
   MarshallLaw::Material *mat;         // per particle type
   int *incontact;                     // 1 while the atom holds a wall contact
   double **whist;                     // wall contact history, NHIST per atom
-  int ncontact_now;
+  int ncontact_now;                   // this rank's contacts and force, last post_force
   double fz_now;
+  int reduced;                        // 1 once total[] holds this force call's sums
+  double total[2];                    // contacts, F_z [N] summed over all ranks
+  void reduce();
 };
 
 }    // namespace LAMMPS_NS

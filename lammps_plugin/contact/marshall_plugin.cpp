@@ -5,7 +5,9 @@
 
 #include "fix_marshall_history.h"
 #include "fix_wall_marshall.h"
+#include "error.h"
 #include "lammps.h"
+#include "library.h"
 #include "pair_marshall.h"
 
 using namespace LAMMPS_NS;
@@ -45,6 +47,14 @@ static Fix *fix_history_creator(LAMMPS *lmp, int narg, char **arg)
 
 extern "C" void lammpsplugin_init(void *lmp, void *handle, void *regfunc)
 {
+  // atom IDs (tagint) and step counts (bigint) are stored in histories and restart files:
+  // this build's integer sizes must be the running LAMMPS's (-DLAMMPS_SMALLBIG here)
+  if (lammps_extract_setting(lmp, "tagint") != (int) sizeof(tagint) ||
+      lammps_extract_setting(lmp, "bigint") != (int) sizeof(bigint))
+    ((LAMMPS *) lmp)->error->all(FLERR, "marshall plugin: built with {}-byte tagint and {}-byte "
+                                 "bigint, this LAMMPS has {} and {}; rebuild it with the matching "
+                                 "-DLAMMPS_SMALLBIG/-DLAMMPS_BIGBIG", sizeof(tagint), sizeof(bigint),
+                                 lammps_extract_setting(lmp, "tagint"), lammps_extract_setting(lmp, "bigint"));
   lammpsplugin_t plugin;
   auto register_plugin = (lammpsplugin_regfunc) regfunc;
   plugin.version = ((LAMMPS *) lmp)->version;

@@ -23,6 +23,7 @@ using namespace LAMMPS_NS;
 using namespace MarshallLaw;
 
 static const char *HISTORY_ID = "PAIR_MARSHALL_HISTORY";
+static const char *DUMMY_ID = "PAIR_MARSHALL_HISTORY_DUMMY";
 static const char *PARAM_NAMES[] = {"E", "nu", "gamma", "e", "mu", "theta_crit", "eta_t", "eta_r"};
 
 PairMarshall::PairMarshall(LAMMPS *lmp) : Pair(lmp)
@@ -31,7 +32,9 @@ PairMarshall::PairMarshall(LAMMPS *lmp) : Pair(lmp)
   no_virial_fdotr_compute = 1;
   centroidstressflag = CENTROID_NOTAVAIL;
   finitecutflag = 1;
-  restartinfo = 0;    // re-issue pair_style/pair_coeff after read_restart; histories are restored
+  restartinfo = 1;    // the coefficients go into restart files; the histories too (their fix)
+  beyond_contact = 1;    // contacts live on in tension, out to -delta_C
+  nondefault_history_transfer = 1;    // canonical orientation: both atoms hold the same values
   single_extra = 12;
   svector = new double[single_extra];
   param = nullptr;
@@ -40,13 +43,21 @@ PairMarshall::PairMarshall(LAMMPS *lmp) : Pair(lmp)
   pp_param = nullptr;
   maxrad = nullptr;
   hist = nullptr;
-  stamp = 0;
+  if (modify->get_fix_by_id(DUMMY_ID) || modify->get_fix_by_id(HISTORY_ID))
+    error->all(FLERR, "pair marshall: one instance only (also inside pair hybrid)");
+  // placeholder, replaced by the history fix in init_style(): the history fix then sits at
+  // this place in the list of fixes (before the integrator's), and finds the per-atom
+  // histories of a restart file, which are read after the pair style
+  modify->add_fix(std::string(DUMMY_ID) + " all DUMMY");
 }
 
 PairMarshall::~PairMarshall()
 {
   delete[] svector;
-  if (modify && modify->get_fix_by_id(HISTORY_ID)) modify->delete_fix(HISTORY_ID);
+  if (modify) {
+    if (modify->get_fix_by_id(HISTORY_ID)) modify->delete_fix(HISTORY_ID);
+    if (modify->get_fix_by_id(DUMMY_ID)) modify->delete_fix(DUMMY_ID);
+  }
   if (allocated) {
     memory->destroy(setflag);
     memory->destroy(cutsq);
@@ -176,25 +187,21 @@ Material PairMarshall::wall_material(int itype, const double *wall) const
 
 void PairMarshall::init_style()
 {
-  if (comm->nprocs > 1)
-    error->all(FLERR, "pair marshall runs on one MPI rank only ({} ranks given): its contact "
-               "histories do not migrate between ranks", comm->nprocs);
   if (!atom->radius_flag || !atom->rmass_flag || !atom->omega_flag || !atom->torque_flag)
     error->all(FLERR, "pair marshall requires atom_style sphere (radius, rmass, omega, torque)");
-  const bool periodic = domain->xperiodic || domain->yperiodic || domain->zperiodic;
-  if (periodic && !force->newton_pair)
-    error->all(FLERR, "pair marshall with periodic boundaries requires newton_pair on");
-  if (periodic && atom->map_style == Atom::MAP_NONE)
-    error->all(FLERR, "pair marshall with periodic boundaries requires atom_modify map array");
-  if (periodic && !comm->ghost_velocity)
-    error->all(FLERR, "pair marshall with periodic boundaries requires comm_modify vel yes");
+  if (!comm->ghost_velocity)
+    error->all(FLERR, "pair marshall requires comm_modify vel yes (ghost atoms carry velocity "
+               "and spin)");
 
-  neighbor->add_request(this, NeighConst::REQ_SIZE);
+  neighbor->add_request(this, NeighConst::REQ_SIZE | NeighConst::REQ_HISTORY);
 
-  auto f = modify->get_fix_by_id(HISTORY_ID);
-  if (!f) f = modify->add_fix(std::string(HISTORY_ID) + " all MARSHALL/HISTORY");
-  hist = dynamic_cast<FixMarshallHistory *>(f);
-  if (!hist) error->all(FLERR, "pair marshall: fix ID {} is taken by another fix", HISTORY_ID);
+  if (!hist) {
+    const std::string cmd = std::string(HISTORY_ID) + " all MARSHALL/HISTORY";
+    Fix *f = modify->get_fix_by_id(DUMMY_ID) ? modify->replace_fix(DUMMY_ID, cmd, 1) : modify->add_fix(cmd);
+    hist = dynamic_cast<FixMarshallHistory *>(f);
+    if (!hist) error->all(FLERR, "pair marshall: fix ID {} is taken by another fix", HISTORY_ID);
+    hist->pair = this;
+  }
 
   // largest radius per type, for the cutoff and the pull-off check
   const int n = atom->ntypes;
@@ -242,7 +249,6 @@ void PairMarshall::compute(int eflag, int vflag)
 {
   FlushDenormals guard;    // denormals are zero in here, and only in here (marshall_law.h)
   ev_init(eflag, vflag);
-  stamp++;
   const bool update_history = !update->setupflag;
   const double dt = update->dt;
 
@@ -257,14 +263,18 @@ void PairMarshall::compute(int eflag, int vflag)
   const int inum = list->inum;
   const int *ilist = list->ilist, *numneigh = list->numneigh;
   int **firstneigh = list->firstneigh;
+  int **firstflag = hist->firstflag;
+  double **firstvalue = hist->firstvalue;
 
   for (int ii = 0; ii < inum; ii++) {
     const int i = ilist[ii];
     const int *jlist = firstneigh[i];
     const int jnum = numneigh[i];
+    int *touch = firstflag[i];
+    double *hall = firstvalue[i];
     for (int jj = 0; jj < jnum; jj++) {
       const int j = jlist[jj] & NEIGHMASK;
-      // a = the atom with the lower ID: the contact is stored on it, n points from b to a
+      // a = the atom with the lower ID: n points from b to a, the history is a's view
       const int a = tag[i] < tag[j] ? i : j, b = a == i ? j : i;
       const double del[3] = {x[a][0] - x[b][0], x[a][1] - x[b][1], x[a][2] - x[b][2]};
       const double rsq = dot(del, del);
@@ -272,17 +282,20 @@ void PairMarshall::compute(int eflag, int vflag)
       const int ita = type[a], itb = type[b];
       const bool touching = rsq <= radsum * radsum;
       // beyond the largest pull-off distance of this type pair no contact can survive
-      if (!touching && rsq >= (radsum + dcmax[ita][itb]) * (radsum + dcmax[ita][itb])) continue;
-      const int owner = a < nlocal ? a : atom->map(tag[a]);
+      const double reach = radsum + dcmax[ita][itb];
+      if (!touching && rsq >= reach * reach) {
+        touch[jj] = 0;
+        continue;
+      }
+      double *h = hall + (long) jj * NHIST;
       const double R = radius[a] * radius[b] / radsum;
       const double M = rmass[a] * rmass[b] / (rmass[a] + rmass[b]);
-      int k = hist->index(owner, tag[b]);
-      if (k < 0) {
+      if (!touch[jj]) {
         if (!touching) continue;    // creation at first geometric touch
-        k = hist->create(owner, tag[b], stamp);
-        init_history(mat[ita][itb], R, M, hist->history(owner, k));
+        for (int q = 0; q < NHIST; q++) h[q] = 0.0;
+        init_history(mat[ita][itb], R, M, h);
+        touch[jj] = 1;
       }
-      double *h = hist->history(owner, k);
       const double r = std::sqrt(rsq);
       const double rinv = 1.0 / r;
       const double nvec[3] = {del[0] * rinv, del[1] * rinv, del[2] * rinv};
@@ -291,15 +304,18 @@ void PairMarshall::compute(int eflag, int vflag)
       const Scales sc = history_scales(h);
       double fa[3], ta[3], tb[3];
       if (!contact(mat[ita][itb], sc, nvec, delta, R, M, vrel, radius[a] - 0.5 * delta,
-                   radius[b] - 0.5 * delta, omega[a], omega[b], dt, update_history, h, fa, ta, tb))
-        continue;    // released: not stamped, purged below
-      hist->stamp[owner][k] = stamp;
-      f[a][0] += fa[0];
-      f[a][1] += fa[1];
-      f[a][2] += fa[2];
-      torque[a][0] += ta[0];
-      torque[a][1] += ta[1];
-      torque[a][2] += ta[2];
+                   radius[b] - 0.5 * delta, omega[a], omega[b], dt, update_history, h, fa, ta, tb)) {
+        touch[jj] = 0;    // released
+        continue;
+      }
+      if (newton_pair || a < nlocal) {
+        f[a][0] += fa[0];
+        f[a][1] += fa[1];
+        f[a][2] += fa[2];
+        torque[a][0] += ta[0];
+        torque[a][1] += ta[1];
+        torque[a][2] += ta[2];
+      }
       if (newton_pair || b < nlocal) {
         f[b][0] -= fa[0];
         f[b][1] -= fa[1];
@@ -311,30 +327,57 @@ void PairMarshall::compute(int eflag, int vflag)
       if (evflag) ev_tally_xyz(a, b, nlocal, newton_pair, 0.0, 0.0, fa[0], fa[1], fa[2], del[0], del[1], del[2]);
     }
   }
-  hist->purge(nlocal, stamp);
 }
 
-/* for compute pair/local: the forces of the last force evaluation (no recomputation);
-   fforce * r = normal force on i, repulsive > 0; svector as pair granular's:
-   0-2 tangential force on i, 3 |F_t|, 4-6 rolling force, 7 |F_r|, 8 twisting moment,
-   9-11 x_i - x_j */
+/* history of the pair (i,j) beside the neighbor list, nullptr if they are not in contact */
+const double *PairMarshall::find_history(int i, int j) const
+{
+  if (!hist || !hist->firstflag || !list) return nullptr;
+  const int nlocal = atom->nlocal;
+  for (int pass = 0; pass < 2; pass++) {
+    const int p = pass ? j : i, q = pass ? i : j;
+    if (p >= nlocal || !list->firstneigh[p]) continue;
+    const int *jlist = list->firstneigh[p];
+    for (int jj = 0; jj < list->numneigh[p]; jj++)
+      if ((jlist[jj] & NEIGHMASK) == q) return hist->firstflag[p][jj] ? hist->firstvalue[p] + (long) jj * NHIST : nullptr;
+  }
+  return nullptr;
+}
+
+/* For compute pair/local: the force of the pair (i,j) now, from the current positions,
+   velocities and the stored history, which is left unchanged.  fforce * r = normal force
+   on i along x_i - x_j, repulsive > 0.  svector as pair granular's: 0-2 tangential force
+   on i, 3 |F_t|, 4-6 rolling resistance force, 7 |F_r|, 8 twisting moment, 9-11 x_i - x_j
+   [N, N m, m].  Energy: 0 (not tallied). */
 double PairMarshall::single(int i, int j, int /*itype*/, int /*jtype*/, double rsq, double /*fc*/,
                             double /*flj*/, double &fforce)
 {
   FlushDenormals guard;
   for (int q = 0; q < single_extra; q++) svector[q] = 0.0;
   fforce = 0.0;
-  const tagint *tag = atom->tag;
-  const int a = tag[i] < tag[j] ? i : j, b = a == i ? j : i;
-  const int owner = a < atom->nlocal ? a : atom->map(tag[a]);
-  if (owner < 0 || !hist) return 0.0;
-  const int k = hist->index(owner, tag[b]);
-  double **x = atom->x;
+  double **x = atom->x, **v = atom->v, **omega = atom->omega;
   for (int q = 0; q < 3; q++) svector[9 + q] = x[i][q] - x[j][q];
-  if (k < 0) return 0.0;
-  const double *h = hist->history(owner, k);
-  const double sgn = a == i ? 1.0 : -1.0;    // stored on a: Newton's third law for b
-  fforce = h[H_FN] / std::sqrt(rsq);
+  const double *hstored = find_history(i, j);
+  if (!hstored) return 0.0;
+  double h[NHIST];
+  for (int q = 0; q < NHIST; q++) h[q] = hstored[q];
+  const tagint *tag = atom->tag;
+  const double *radius = atom->radius, *rmass = atom->rmass;
+  const int a = tag[i] < tag[j] ? i : j, b = a == i ? j : i;
+  const double r = std::sqrt(rsq);
+  const double radsum = radius[a] + radius[b];
+  const double nvec[3] = {(x[a][0] - x[b][0]) / r, (x[a][1] - x[b][1]) / r, (x[a][2] - x[b][2]) / r};
+  const double delta = radsum - r;
+  const double R = radius[a] * radius[b] / radsum;
+  const double M = rmass[a] * rmass[b] / (rmass[a] + rmass[b]);
+  const double vrel[3] = {v[a][0] - v[b][0], v[a][1] - v[b][1], v[a][2] - v[b][2]};
+  double fa[3], ta[3], tb[3];
+  if (!contact(mat[atom->type[a]][atom->type[b]], history_scales(h), nvec, delta, R, M, vrel,
+               radius[a] - 0.5 * delta, radius[b] - 0.5 * delta, omega[a], omega[b], update->dt,
+               false, h, fa, ta, tb))
+    return 0.0;
+  const double sgn = a == i ? 1.0 : -1.0;    // computed on a: Newton's third law for b
+  fforce = h[H_FN] / r;
   for (int q = 0; q < 3; q++) {
     svector[q] = sgn * h[H_FT + q];
     svector[4 + q] = h[H_FR + q];    // rolling force and twist: same for both atoms
@@ -345,7 +388,47 @@ double PairMarshall::single(int i, int j, int /*itype*/, int /*jtype*/, double r
   return 0.0;
 }
 
+/* coefficients in restart files: per type (pair_coeff I I) and explicit pairs (pair_coeff I J) */
+void PairMarshall::write_restart(FILE *fp)
+{
+  const int n = atom->ntypes;
+  for (int i = 1; i <= n; i++) {
+    fwrite(&typeset[i], sizeof(int), 1, fp);
+    if (typeset[i]) fwrite(param[i], sizeof(double), NPARAM, fp);
+    for (int j = i; j <= n; j++) {
+      fwrite(&setflag[i][j], sizeof(int), 1, fp);
+      if (setflag[i][j]) fwrite(pp_param[i * (n + 1) + j], sizeof(double), NPARAM, fp);
+    }
+  }
+}
+
+void PairMarshall::read_restart(FILE *fp)
+{
+  allocate();
+  const int n = atom->ntypes;
+  const int me = comm->me;
+  for (int i = 1; i <= n; i++) {
+    if (me == 0) utils::sfread(FLERR, &typeset[i], sizeof(int), 1, fp, nullptr, error);
+    MPI_Bcast(&typeset[i], 1, MPI_INT, 0, world);
+    if (typeset[i]) {
+      if (me == 0) utils::sfread(FLERR, param[i], sizeof(double), NPARAM, fp, nullptr, error);
+      MPI_Bcast(param[i], NPARAM, MPI_DOUBLE, 0, world);
+    }
+    for (int j = i; j <= n; j++) {
+      if (me == 0) utils::sfread(FLERR, &setflag[i][j], sizeof(int), 1, fp, nullptr, error);
+      MPI_Bcast(&setflag[i][j], 1, MPI_INT, 0, world);
+      if (setflag[i][j]) {
+        if (me == 0) utils::sfread(FLERR, pp_param[i * (n + 1) + j], sizeof(double), NPARAM, fp, nullptr, error);
+        MPI_Bcast(pp_param[i * (n + 1) + j], NPARAM, MPI_DOUBLE, 0, world);
+      }
+    }
+  }
+}
+
+/* the pair's own tables [bytes]; the histories are counted by their fix */
 double PairMarshall::memory_usage()
 {
-  return 0.0;
+  const double n1 = atom->ntypes + 1;
+  return n1 * n1 * (3 * sizeof(double) + sizeof(int) + NPARAM * sizeof(double) + sizeof(Material)) +
+      n1 * (NPARAM * sizeof(double) + sizeof(int) + sizeof(double));
 }

@@ -30,6 +30,13 @@ class PairMarshall : public Pair {
   double init_one(int, int) override;
   double single(int, int, int, int, double, double, double, double &) override;
   double memory_usage() override;
+  void write_restart(FILE *) override;
+  void read_restart(FILE *) override;
+  // identity: both atoms of a contact hold the lower-ID atom's view (FixMarshallHistory)
+  void transfer_history(double *source, double *target, int, int) override
+  {
+    for (int q = 0; q < MarshallLaw::NHIST; q++) target[q] = source[q];
+  }
 
   // material of type i against a wall of material `wall` (fix wall/marshall)
   MarshallLaw::Material wall_material(int itype, const double *wall) const;
@@ -47,7 +54,7 @@ class PairMarshall : public Pair {
   double *maxrad;                    // largest radius per type [m]
   double **dcmax;                    // largest pull-off distance delta_C per type pair [m]
   class FixMarshallHistory *hist;
-  int stamp;
+  const double *find_history(int i, int j) const;
 
   void allocate();
   MarshallLaw::Material mix(const double *pi, const double *pj) const;
