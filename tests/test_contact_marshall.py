@@ -399,7 +399,9 @@ def test_restart_restores_contact_histories(tmp_path):
     finally:
         L.close()
     np.testing.assert_array_equal(got[:, :2], ref[:, :2])
-    np.testing.assert_allclose(got[:, 2:], ref[:, 2:], rtol=1e-12, atol=0)
+    # the JKR inversion is solved to 1e-12 of sqrt(a/a0) from the last s (marshall_law.h), so a
+    # force recomputed from another warm start agrees to ~1e-11 F_C (F_C = 4.854e-7 N)
+    np.testing.assert_allclose(got[:, 2:], ref[:, 2:], rtol=1e-12, atol=1e-10 * 4.854e-7)
     assert wall_got == pytest.approx(wall_ref, rel=1e-12)
 
 

@@ -280,6 +280,7 @@ int FixMarshallHistory::unpack_exchange(int nlocal, double *buf)
 int FixMarshallHistory::pack_restart(int i, double *buf)
 {
   int m = 1;    // buf[0] = number of values, LAMMPS's convention
+  buf[m++] = MarshallLaw::HISTORY_FORMAT;
   buf[m++] = npartner[i];
   for (int k = 0; k < npartner[i]; k++) {
     buf[m++] = ubuf(partner[i][k]).d;
@@ -296,6 +297,9 @@ void FixMarshallHistory::unpack_restart(int nlocal, int nth)
   int m = 0;
   for (int i = 0; i < nth; i++) m += static_cast<int>(extra[nlocal][m]);
   m++;
+  if (extra[nlocal][m++] != MarshallLaw::HISTORY_FORMAT)
+    error->one(FLERR, "pair marshall: the restart file holds contact histories of another build of "
+               "the plugin (another layout); read it with that build, or start the run anew");
   const int n = static_cast<int>(extra[nlocal][m++]);
   npartner[nlocal] = n;
   take(nlocal, n);
@@ -308,7 +312,7 @@ void FixMarshallHistory::unpack_restart(int nlocal, int nth)
 
 int FixMarshallHistory::size_restart(int i)
 {
-  return 2 + npartner[i] * (1 + NHIST);
+  return 3 + npartner[i] * (1 + NHIST);
 }
 
 int FixMarshallHistory::maxsize_restart()
@@ -316,7 +320,7 @@ int FixMarshallHistory::maxsize_restart()
   int mine = 0, all = 0;
   for (int i = 0; i < atom->nlocal; i++) mine = MAX(mine, npartner[i]);
   MPI_Allreduce(&mine, &all, 1, MPI_INT, MPI_MAX, world);
-  return 2 + all * (1 + NHIST);
+  return 3 + all * (1 + NHIST);
 }
 
 int FixMarshallHistory::pack_reverse_comm_size(int n, int first)

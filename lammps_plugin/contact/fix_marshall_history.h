@@ -50,7 +50,7 @@ template <typename T> class MarshallArena {
 
 class FixMarshallHistory : public Fix {
  public:
-  static constexpr int NHIST_ = 20;    // = MarshallLaw::NHIST (checked in the .cpp)
+  static constexpr int NHIST_ = 15;    // = MarshallLaw::NHIST (checked in the .cpp)
 
   FixMarshallHistory(class LAMMPS *, int, char **);
   ~FixMarshallHistory() override;

@@ -118,11 +118,10 @@ void FixWallMarshall::post_force(int /*vflag*/)
       for (int q = 0; q < NHIST; q++) h[q] = 0.0;
       init_history(mat[type[i]], radius[i], rmass[i], h);
     }
-    const Scales sc = history_scales(h);
     double fa[3], ta[3], tb[3];
     // wall limit: R = r_i, M = m_i, the wall at rest and not rotating
-    if (!contact(mat[type[i]], sc, nvec, delta, radius[i], rmass[i], v[i], radius[i] - delta, 0.0,
-                 omega[i], nullptr, dt, update_history, h, fa, ta, tb)) {
+    if (!contact(mat[type[i]], nvec, delta, v[i], radius[i] - delta, 0.0, omega[i], nullptr, dt,
+                 update_history, h, fa, ta, tb)) {
       incontact[i] = 0;
       continue;
     }
@@ -190,10 +189,11 @@ int FixWallMarshall::unpack_exchange(int nlocal, double *buf)
 
 int FixWallMarshall::pack_restart(int i, double *buf)
 {
-  buf[0] = 2 + NHIST;
-  buf[1] = incontact[i];
-  for (int q = 0; q < NHIST; q++) buf[2 + q] = whist[i][q];
-  return 2 + NHIST;
+  buf[0] = 3 + NHIST;
+  buf[1] = HISTORY_FORMAT;
+  buf[2] = incontact[i];
+  for (int q = 0; q < NHIST; q++) buf[3 + q] = whist[i][q];
+  return 3 + NHIST;
 }
 
 void FixWallMarshall::unpack_restart(int nlocal, int nth)
@@ -202,18 +202,21 @@ void FixWallMarshall::unpack_restart(int nlocal, int nth)
   int m = 0;
   for (int i = 0; i < nth; i++) m += static_cast<int>(extra[nlocal][m]);
   m++;
+  if (extra[nlocal][m++] != HISTORY_FORMAT)
+    error->one(FLERR, "fix wall/marshall: the restart file holds wall contacts of another build of "
+               "the plugin (another layout); read it with that build, or start the run anew");
   incontact[nlocal] = static_cast<int>(extra[nlocal][m++]);
   for (int q = 0; q < NHIST; q++) whist[nlocal][q] = extra[nlocal][m++];
 }
 
 int FixWallMarshall::size_restart(int /*i*/)
 {
-  return 2 + NHIST;
+  return 3 + NHIST;
 }
 
 int FixWallMarshall::maxsize_restart()
 {
-  return 2 + NHIST;
+  return 3 + NHIST;
 }
 
 double FixWallMarshall::memory_usage()

@@ -60,21 +60,30 @@ class FlushDenormals {
 static constexpr double SIX13 = 1.8171205928321397;    // 6^(1/3)
 static constexpr double S_MIN = 0.5503212081491045;    // sqrt(a/a0) at delta = -delta_C: 6^(-1/3)
 
-// per-contact state kept between steps (the contact history), and what single() reports
+// per-contact state kept between steps (the contact history), 15 doubles
 enum {
   H_XIT = 0,    // tangential spring displacement xi_T [m] (3)
   H_XIR = 3,    // rolling displacement xi_R [m] (3)
   H_TWIST = 6,  // twisting angle [rad]
   H_S = 7,      // sqrt(a/a0): warm start of the JKR inversion
-  H_FN = 8,     // last normal force on the lower-ID atom along n, repulsive > 0 [N]
-  H_FT = 9,     // last tangential force on the lower-ID atom [N] (3)
-  H_FR = 12,    // last rolling resistance force [N] (3)
-  H_MQ = 15,    // last twisting moment [N m]
-  H_FC = 16,    // pull-off force F_C [N] (Eq. A2), fixed at creation
-  H_A0 = 17,    // zero-load contact radius a0 [m]
-  H_DC = 18,    // critical overlap delta_C [m]
-  H_ETA0 = 19,  // alpha_n sqrt(M 4/3 E* a0) [kg/s]: eta_N = H_ETA0 sqrt(a/a0)
-  NHIST = 20
+  H_FC = 8,     // pull-off force F_C [N] (Eq. A2), fixed at creation
+  H_A0 = 9,     // zero-load contact radius a0 [m]
+  H_CINV = 10,  // 1 / (6^(1/3) delta_C) [1/m]: c = delta H_CINV in the JKR inversion
+  H_ETA0 = 11,  // alpha_n sqrt(M 4/3 E* a0) [kg/s]: eta_N = H_ETA0 sqrt(a/a0)
+  H_R = 12,     // effective radius R = r_a r_b / (r_a + r_b) [m] (r_a for the wall)
+  H_RINV = 13,  // 1 / R [1/m]
+  H_M = 14,     // effective mass M = m_a m_b / (m_a + m_b) [kg] (m_a for the wall)
+  NHIST = 15
+};
+// version mark of the histories in restart files: a file of another layout is refused
+static constexpr double HISTORY_FORMAT = 2.0e6 + NHIST;
+
+// the forces of one contact evaluation, on body a (what compute pair/local reports)
+struct Report {
+  double Fn;       // normal force along n, repulsive > 0 [N]
+  double Ft[3];    // tangential force [N]
+  double Fr[3];    // rolling resistance force [N]
+  double Mq;       // twisting moment [N m]
 };
 
 // material of a contact pair (mixed for unlike types / the wall)
@@ -92,7 +101,6 @@ struct Material {
 // JKR scales of Eq. (A2) for effective radius R [m]
 struct Scales {
   double FC, a0, dC;
-  double eta0;    // alpha_n sqrt(M 4/3 E* a0) [kg/s] (set by the caller, who knows M)
 };
 
 inline Scales jkr_scales(const Material &m, double R)
@@ -108,27 +116,24 @@ inline Scales jkr_scales(const Material &m, double R)
   return s;
 }
 
-// the scales of a new contact, stored in its history (they never change: R, M are fixed)
+// the constants of a new contact, stored in its history (they never change: R, M are fixed)
 inline void init_history(const Material &m, double R, double M, double *h)
 {
   const Scales sc = jkr_scales(m, R);
   h[H_FC] = sc.FC;
   h[H_A0] = sc.a0;
-  h[H_DC] = sc.dC;
+  h[H_CINV] = sc.dC > 0.0 ? 1.0 / (SIX13 * sc.dC) : 0.0;
   h[H_ETA0] = m.alpha * std::sqrt(M * 4.0 / 3.0 * m.Estar * sc.a0);
-}
-
-inline Scales history_scales(const double *h)
-{
-  return Scales{h[H_FC], h[H_A0], h[H_DC], h[H_ETA0]};
+  h[H_R] = R;
+  h[H_RINV] = 1.0 / R;
+  h[H_M] = M;
 }
 
 /* sqrt(a/a0) from delta/delta_C on the stable branch a/a0 >= 6^(-2/3):
-   2 s^4 - 4/3 s = dhat / 6^(1/3) is convex in s, so Newton from any start with
+   2 s^4 - 4/3 s = c is convex in s, so Newton from any start with
    f' > 0 lands above the root and then decreases monotonically onto it. */
-inline double s_from_dhat(double dhat, double s)
+inline double s_from_c(double c, double s)
 {
-  const double c = dhat / SIX13;
   if (c <= -1.0 / SIX13) return S_MIN;
   if (!(s > S_MIN * 1.0000001)) s = std::sqrt(std::sqrt(std::fmax(c, 0.0) * 0.5 + 1.0)) + 0.5;
   for (int it = 0; it < 60; ++it) {
@@ -140,9 +145,11 @@ inline double s_from_dhat(double dhat, double s)
     s -= step;
     if (s < S_MIN) return S_MIN;
     // quadratic convergence, error after a step ~ (f''/2f') step^2 < 2 step^2: a step of
-    // 1e-7 s leaves < 2e-14 s (near the release point, where f' -> 0 and convergence is
-    // linear, ~1e-7 s: F to 1e-6 F_C there)
-    if (std::fabs(step) < 1e-7 * s) break;
+    // 7e-7 s leaves < 1e-12 s, F to ~1e-11 F_C (near the release point, where f' -> 0 and
+    // convergence is linear, ~7e-7 s: F to ~1e-5 F_C there).  From the last step's s a
+    // contact closing at 0.05 m/s needs 2 iterations (the first one's step ~1e-3 s); with
+    // 1e-7 s it took 3 (measured: 2.9 per call in a packed bed), 1/3 of the JKR inversion.
+    if (std::fabs(step) < 7e-7 * s) break;
   }
   return s;
 }
@@ -223,30 +230,32 @@ inline void rotate_into_plane(double *xi, const double *n)
 }
 
 /* One contact between body a and body b (b may be the wall: wb = nullptr, rb = 0).
-   n: unit normal from b to a; delta: overlap [m]; R: effective radius [m];
-   M: effective mass [kg]; vrel = v_a - v_b [m/s]; ra, rb: distances from the centres to
-   the contact plane [m]; wa, wb: angular velocities [rad/s]; dt [s].
-   h: the contact history (NHIST doubles), updated when `update` is true.
+   n: unit normal from b to a; delta: overlap [m]; vrel = v_a - v_b [m/s]; ra, rb: distances
+   from the centres to the contact plane [m]; wa, wb: angular velocities [rad/s]; dt [s].
+   h: the contact history (NHIST doubles; R, M and the JKR scales set by init_history),
+   its displacements advanced when `update` is true.
    Returns false (and touches nothing) if the contact is released (delta < -delta_C,
-   or delta < 0 for Hertz).  Otherwise fills force on a (fa), torques on a and b. */
-inline bool contact(const Material &m, const Scales &sc, const double *n, double delta, double R,
-                    double M, const double *vrel, double ra, double rb, const double *wa,
-                    const double *wb, double dt, bool update, double *h, double *fa, double *ta,
-                    double *tb)
+   or delta < 0 for Hertz).  Otherwise fills force on a (fa), torques on a and b, and the
+   forces into *rep if given. */
+inline bool contact(const Material &m, const double *n, double delta, const double *vrel, double ra,
+                    double rb, const double *wa, const double *wb, double dt, bool update, double *h,
+                    double *fa, double *ta, double *tb, Report *rep = nullptr)
 {
+  const double FC = h[H_FC], R = h[H_R];
   double a, Fne, etaN, s = h[H_S];
-  if (sc.FC > 0.0) {
-    if (delta < -sc.dC) return false;
-    s = s_from_dhat(delta / sc.dC, s);
+  if (FC > 0.0) {
+    const double c = delta * h[H_CINV];
+    if (c < -1.0 / SIX13) return false;    // delta < -delta_C
+    s = s_from_c(c, s);
     const double ahat = s * s;
-    a = ahat * sc.a0;
-    Fne = 4.0 * sc.FC * (ahat * ahat * ahat - ahat * s);    // Eq. (A1), repulsive > 0
-    etaN = sc.eta0 * s;    // alpha_n sqrt(M K_n), K_n = 4/3 E* a = 4/3 E* a0 (a/a0)
+    a = ahat * h[H_A0];
+    Fne = 4.0 * FC * (ahat * ahat * ahat - ahat * s);    // Eq. (A1), repulsive > 0
+    etaN = h[H_ETA0] * s;    // alpha_n sqrt(M K_n), K_n = 4/3 E* a = 4/3 E* a0 (a/a0)
   } else {    // Hertz limit gamma = 0
     if (delta < 0.0) return false;
     a = std::sqrt(R * delta);
-    Fne = 4.0 / 3.0 * m.Estar * a * a * a / R;
-    etaN = m.alpha * std::sqrt(M * 4.0 / 3.0 * m.Estar * a);
+    Fne = 4.0 / 3.0 * m.Estar * a * a * a * h[H_RINV];
+    etaN = m.alpha * std::sqrt(h[H_M] * 4.0 / 3.0 * m.Estar * a);
   }
   const double vn = dot(vrel, n);
   const double Fn = Fne - etaN * vn;    // along n, on a
@@ -267,13 +276,14 @@ inline bool contact(const Material &m, const Scales &sc, const double *n, double
   const double etaT = m.ratio_t * etaN;
   double Ft[3];
   for (int k = 0; k < 3; ++k) Ft[k] = -kT * xit[k] - etaT * vt[k];
-  const double Fscrit = m.mu * std::fabs(Fne + 2.0 * sc.FC);
+  const double Fscrit = m.mu * std::fabs(Fne + 2.0 * FC);
   const double ft2 = dot(Ft, Ft);
   if (ft2 > Fscrit * Fscrit) {
     const double f = Fscrit / std::sqrt(ft2);
+    const double ikT = kT > 0.0 ? 1.0 / kT : 0.0;
     for (int k = 0; k < 3; ++k) {
       Ft[k] *= f;
-      if (update) xit[k] = kT > 0.0 ? -(Ft[k] + etaT * vt[k]) / kT : 0.0;
+      if (update) xit[k] = -(Ft[k] + etaT * vt[k]) * ikT;
     }
   }
 
@@ -287,8 +297,8 @@ inline bool contact(const Material &m, const Scales &sc, const double *n, double
     rotate_into_plane(xir, n);
     for (int k = 0; k < 3; ++k) xir[k] += vl[k] * dt;
   }
-  const double kR = sc.FC > 0.0 ? 4.0 * sc.FC * s * s * s : 0.0;    // [N], moment per displacement
-  const double kRf = kR / R;                                      // as a force spring [N/m]
+  const double kR = FC > 0.0 ? 4.0 * FC * s * s * s : 0.0;    // [N], moment per displacement
+  const double kRf = kR * h[H_RINV];                             // as a force spring [N/m]
   const double etaR = m.ratio_r * etaN;
   double Fr[3];
   for (int k = 0; k < 3; ++k) Fr[k] = -kRf * xir[k] - etaR * vl[k];
@@ -296,9 +306,10 @@ inline bool contact(const Material &m, const Scales &sc, const double *n, double
   const double fr2 = dot(Fr, Fr);
   if (fr2 > Frcrit * Frcrit) {
     const double f = Frcrit / std::sqrt(fr2);
+    const double ikRf = kR > 0.0 ? R / kR : 0.0;
     for (int k = 0; k < 3; ++k) {
       Fr[k] *= f;
-      if (update) xir[k] = kRf > 0.0 ? -(Fr[k] + etaR * vl[k]) / kRf : 0.0;
+      if (update) xir[k] = -(Fr[k] + etaR * vl[k]) * ikRf;
     }
   }
 
@@ -323,12 +334,14 @@ inline bool contact(const Material &m, const Scales &sc, const double *n, double
     tb[k] = -rb * nxft[k] - R * nxfr[k] - Mq * n[k];
   }
   h[H_S] = s;
-  h[H_FN] = Fn;
-  for (int k = 0; k < 3; ++k) {
-    h[H_FT + k] = Ft[k];
-    h[H_FR + k] = Fr[k];
+  if (rep) {
+    rep->Fn = Fn;
+    for (int k = 0; k < 3; ++k) {
+      rep->Ft[k] = Ft[k];
+      rep->Fr[k] = Fr[k];
+    }
+    rep->Mq = Mq;
   }
-  h[H_MQ] = Mq;
   return true;
 }
 

@@ -288,12 +288,11 @@ void PairMarshall::compute(int eflag, int vflag)
         continue;
       }
       double *h = hall + (long) jj * NHIST;
-      const double R = radius[a] * radius[b] / radsum;
-      const double M = rmass[a] * rmass[b] / (rmass[a] + rmass[b]);
       if (!touch[jj]) {
         if (!touching) continue;    // creation at first geometric touch
         for (int q = 0; q < NHIST; q++) h[q] = 0.0;
-        init_history(mat[ita][itb], R, M, h);
+        init_history(mat[ita][itb], radius[a] * radius[b] / radsum,
+                     rmass[a] * rmass[b] / (rmass[a] + rmass[b]), h);
         touch[jj] = 1;
       }
       const double r = std::sqrt(rsq);
@@ -301,10 +300,9 @@ void PairMarshall::compute(int eflag, int vflag)
       const double nvec[3] = {del[0] * rinv, del[1] * rinv, del[2] * rinv};
       const double delta = radsum - r;
       const double vrel[3] = {v[a][0] - v[b][0], v[a][1] - v[b][1], v[a][2] - v[b][2]};
-      const Scales sc = history_scales(h);
       double fa[3], ta[3], tb[3];
-      if (!contact(mat[ita][itb], sc, nvec, delta, R, M, vrel, radius[a] - 0.5 * delta,
-                   radius[b] - 0.5 * delta, omega[a], omega[b], dt, update_history, h, fa, ta, tb)) {
+      if (!contact(mat[ita][itb], nvec, delta, vrel, radius[a] - 0.5 * delta, radius[b] - 0.5 * delta,
+                   omega[a], omega[b], dt, update_history, h, fa, ta, tb)) {
         touch[jj] = 0;    // released
         continue;
       }
@@ -368,23 +366,21 @@ double PairMarshall::single(int i, int j, int /*itype*/, int /*jtype*/, double r
   const double radsum = radius[a] + radius[b];
   const double nvec[3] = {(x[a][0] - x[b][0]) / r, (x[a][1] - x[b][1]) / r, (x[a][2] - x[b][2]) / r};
   const double delta = radsum - r;
-  const double R = radius[a] * radius[b] / radsum;
-  const double M = rmass[a] * rmass[b] / (rmass[a] + rmass[b]);
   const double vrel[3] = {v[a][0] - v[b][0], v[a][1] - v[b][1], v[a][2] - v[b][2]};
   double fa[3], ta[3], tb[3];
-  if (!contact(mat[atom->type[a]][atom->type[b]], history_scales(h), nvec, delta, R, M, vrel,
-               radius[a] - 0.5 * delta, radius[b] - 0.5 * delta, omega[a], omega[b], update->dt,
-               false, h, fa, ta, tb))
+  Report rep;
+  if (!contact(mat[atom->type[a]][atom->type[b]], nvec, delta, vrel, radius[a] - 0.5 * delta,
+               radius[b] - 0.5 * delta, omega[a], omega[b], update->dt, false, h, fa, ta, tb, &rep))
     return 0.0;
   const double sgn = a == i ? 1.0 : -1.0;    // computed on a: Newton's third law for b
-  fforce = h[H_FN] / r;
+  fforce = rep.Fn / r;
   for (int q = 0; q < 3; q++) {
-    svector[q] = sgn * h[H_FT + q];
-    svector[4 + q] = h[H_FR + q];    // rolling force and twist: same for both atoms
+    svector[q] = sgn * rep.Ft[q];
+    svector[4 + q] = rep.Fr[q];    // rolling force and twist: same for both atoms
   }
-  svector[3] = std::sqrt(dot(h + H_FT, h + H_FT));
-  svector[7] = std::sqrt(dot(h + H_FR, h + H_FR));
-  svector[8] = h[H_MQ];
+  svector[3] = std::sqrt(dot(rep.Ft, rep.Ft));
+  svector[7] = std::sqrt(dot(rep.Fr, rep.Fr));
+  svector[8] = rep.Mq;
   return 0.0;
 }
 
