@@ -62,6 +62,9 @@ def parse(argv):
     p.add_argument("--resume", action="store_true",
                    help="continue the killed or interrupted run in --out from its last checkpoint")
     p.add_argument("--debug", action="store_true", help="show the traceback of a failed run")
+    p.add_argument("--plugin-path", action="store_true",
+                   help="print the absolute path of the compiled contact plugin (building it if needed), "
+                        "for `plugin load` in your own decks, and exit")
     rest, pairs = split_vars(list(argv))
     args = p.parse_args(rest)
     args.var = [list(x) for x in pairs]
@@ -76,14 +79,28 @@ def _warning_line(message, category, filename, lineno, file=None, line=None):
 
 
 def main(argv=None) -> int:
+    import os
     import warnings
 
+    from lammps_plugin.parallel import world
+
+    if not world().root:    # under mpirun: rank 0 prints (progress, results, the error line)
+        sys.stdout = sys.stderr = open(os.devnull, "w")
     warnings.showwarning = _warning_line
     try:
         args = parse(argv if argv is not None else sys.argv[1:])
     except SystemExit as exc:
         return exc.code if isinstance(exc.code, int) else 2
     from lammps_plugin.runner import DeckError, RunInterrupted, deck_variables, run_deck
+
+    if args.plugin_path:
+        from lammps_plugin.contact_plugin import PluginBuildError, plugin_path
+
+        try:
+            print(world().on_root(plugin_path, verbose=False))
+        except PluginBuildError as exc:
+            return _one_line(str(exc))
+        return 0
 
     deck = Path(args.deck) if args.deck else DEFAULT_DECK
     variables = {} if args.deck or args.resume else dict(DEFAULT_VARS)

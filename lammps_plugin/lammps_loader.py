@@ -52,10 +52,11 @@ def preload_mpi() -> str | None:
         ) from exc
 
 
-def new_lammps(log: str | os.PathLike | None = None, screen: bool = False, extra_args=()):
+def new_lammps(log: str | os.PathLike | None = None, screen: bool = False, extra_args=(), comm=None):
     """Create a ``lammps.lammps`` instance after preloading MPICH.
 
     ``log``: path of the LAMMPS log file (None: no log).  ``screen``: echo to stdout.
+    ``comm``: an mpi4py communicator to run on (lammps_plugin.parallel); None: one rank.
     """
     preload_mpi()
     import lammps  # noqa: WPS433 (import after preload on purpose)
@@ -64,4 +65,4 @@ def new_lammps(log: str | os.PathLike | None = None, screen: bool = False, extra
     if not screen:
         args += ["-screen", "none"]
     args += list(extra_args)
-    return lammps.lammps(cmdargs=args)
+    return lammps.lammps(cmdargs=args) if comm is None else lammps.lammps(cmdargs=args, comm=comm)

@@ -125,6 +125,54 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
     ``handle_signals`` (in the main thread): Ctrl-C and SIGTERM stop the run with a checkpoint
     (:class:`StopRequest`); a caller that handles them itself (a sweep's worker) passes False.
     """
+    from .parallel import world
+
+    ranks = world()
+    held = {}    # rank 0's RunFolder (it holds the lock; not sent to the other ranks)
+
+    def prepare():
+        prepared = _prepare(deck, variables, out_dir, progress and ranks.root, inputs_dir, resume, ranks.size)
+        folder = RunFolder.claim(prepared["out_dir"], resume)
+        held["folder"] = folder
+        if prepared["checkpoint"] is not None:
+            _truncate_dumps(folder.path, prepared["checkpoint"]["step"])
+        prepared["out_dir"] = folder.path
+        return prepared
+
+    prepared = ranks.on_root(prepare)
+    folder = held.get("folder") or _RankFolder(prepared["out_dir"])
+    deck, values, variables, plugin, checkpoint = (prepared[k] for k in ("deck", "values", "variables", "plugin",
+                                                                         "checkpoint"))
+    stop = StopRequest(active=handle_signals)
+    try:
+        with stop:
+            return _run_in(folder, deck, values, variables, plugin, progress and ranks.root, chunks, allow_large_dt,
+                           keep_open, inputs_dir, setup_hook, checkpoint_every, resume, checkpoint, stop, ranks)
+    except RunInterrupted as exc:
+        exc.run_dir = folder.path
+        folder.write_status("interrupted", deck, values, variables, f"interrupted at step {exc.step}",
+                            step=exc.step, resumable=exc.resumable)
+        raise
+    except DeckError as exc:   # bad input found once LAMMPS had read the deck: nothing ran
+        exc.run_dir = folder.path
+        if not folder.stepped:
+            if not resume:
+                folder.discard()
+            exc.run_dir = None
+        else:
+            folder.write_status("failed", deck, values, variables, f"{type(exc).__name__}: {exc}")
+        raise
+    except Exception as exc:  # the folder says it failed (summary.json, FAILED); the error goes on up
+        exc.run_dir = folder.path
+        folder.write_status("failed", deck, values, variables, f"{type(exc).__name__}: {exc}")
+        raise
+    finally:
+        folder.release()
+
+
+def _prepare(deck, variables, out_dir, progress, inputs_dir, resume, nranks) -> dict:
+    """Everything decided before LAMMPS starts (on rank 0): the deck, its variables checked,
+    the checkpoint to resume from, the contact plugin, the run folder's path."""
     variables = {k: str(v) for k, v in (variables or {}).items()}
     checkpoint = None
     if deck is None and not resume:
@@ -171,6 +219,9 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
         _check_data(variables, values, accepted)
     plugin = _resolve_contact(variables, values, accepted, verbose=progress)
     _resolve_radii(variables, values, accepted)
+    if nranks > 1 and values.get("charged", "0").strip() not in ("0", "0.0"):
+        raise DeckError(f"charged: the electrostatics (BEM) coupling runs on one MPI rank only ({nranks} "
+                        "given); run charged scenes without mpirun, neutral ones (-var charged 0) on any number")
 
     # material overrides invalidate the calibrated damping of `contact lammps` unless given
     if any(k in variables for k in MATERIAL_VARS) and not ({"eta_pp", "eta_pw"} & set(variables)) \
@@ -180,34 +231,8 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
         variables["eta_pp"], variables["eta_pw"] = f"{eta_pp:.6g}", f"{eta_pw:.6g}"
         values.update(eta_pp=variables["eta_pp"], eta_pw=variables["eta_pw"])
 
-    folder = RunFolder.claim(Path(out_dir) if out_dir else _new_run_dir(deck.stem), resume)
-    stop = StopRequest(active=handle_signals)
-    try:
-        if checkpoint is not None:
-            _truncate_dumps(folder.path, checkpoint["step"])
-        with stop:
-            return _run_in(folder, deck, values, variables, plugin, progress, chunks, allow_large_dt,
-                           keep_open, inputs_dir, setup_hook, checkpoint_every, resume, checkpoint, stop)
-    except RunInterrupted as exc:
-        exc.run_dir = folder.path
-        folder.write_status("interrupted", deck, values, variables, f"interrupted at step {exc.step}",
-                            step=exc.step, resumable=exc.resumable)
-        raise
-    except DeckError as exc:   # bad input found once LAMMPS had read the deck: nothing ran
-        exc.run_dir = folder.path
-        if not folder.stepped:
-            if not resume:
-                folder.discard()
-            exc.run_dir = None
-        else:
-            folder.write_status("failed", deck, values, variables, f"{type(exc).__name__}: {exc}")
-        raise
-    except Exception as exc:  # the folder says it failed (summary.json, FAILED); the error goes on up
-        exc.run_dir = folder.path
-        folder.write_status("failed", deck, values, variables, f"{type(exc).__name__}: {exc}")
-        raise
-    finally:
-        folder.release()
+    return {"deck": deck, "values": values, "variables": variables, "plugin": plugin, "checkpoint": checkpoint,
+            "out_dir": Path(out_dir) if out_dir else _new_run_dir(deck.stem)}
 
 
 class RunInterrupted(Exception):
@@ -356,6 +381,23 @@ class RunFolder:
             pass
 
 
+class _RankFolder:
+    """The run folder as a rank other than 0 sees it: rank 0 owns it (claims, locks, writes
+    its status); here only its path and whether the run has stepped."""
+
+    def __init__(self, path: Path):
+        self.path, self.stepped = Path(path), False
+
+    def write_status(self, *args, **kwargs):
+        pass
+
+    def discard(self):
+        pass
+
+    def release(self):
+        pass
+
+
 def _describe_folder(path: Path, entries: list[str]) -> str:
     s = path / "summary.json"
     if s.exists():
@@ -416,12 +458,12 @@ def _session_log(out_dir: Path, resume: bool) -> str:
 
 
 def _run_in(folder, deck, values, variables, plugin, progress, chunks, allow_large_dt, keep_open, inputs_dir,
-            setup_hook, checkpoint_every, resume, checkpoint, stop) -> RunResult:
+            setup_hook, checkpoint_every, resume, checkpoint, stop, ranks) -> RunResult:
     out_dir = folder.path
     cwd = os.getcwd()
     os.chdir(out_dir)
     t0 = time.perf_counter()
-    lmp = new_lammps(log=_session_log(out_dir, resume))
+    lmp = new_lammps(log=_session_log(out_dir, resume), comm=ranks.comm)
     try:
         if plugin is not None:
             from .contact_plugin import load
@@ -445,6 +487,9 @@ def _run_in(folder, deck, values, variables, plugin, progress, chunks, allow_lar
                 _check_setup(lmp, values, allow_large_dt)
                 state["checked"] = True
             if state["coupling"] is None and lmp.has_id("fix", "bem"):  # the deck declared the callback
+                if ranks.size > 1:
+                    raise DeckError(f"fix bem: the electrostatics (BEM) coupling runs on one MPI rank only "
+                                    f"({ranks.size} given)")
                 from .coupling import attach  # neutral scenes never import the BEM
 
                 state["coupling"] = attach(lmp, "bem")
@@ -465,10 +510,10 @@ def _run_in(folder, deck, values, variables, plugin, progress, chunks, allow_lar
             saver = _Checkpointer(lmp, out_dir, deck, {k: v for k, v in variables.items() if k != "resume"},
                                   coupling, checkpoint_every, state["start_step"],
                                   t0 - (float(checkpoint.get("wall_s", 0.0)) if checkpoint else 0.0),
-                                  resumable="resume" in values)
+                                  resumable="resume" in values, ranks=ranks)
             folder.stepped = True
             state["steps"] += _chunked_run(lmp, nsteps, extra, chunks, progress, settle,
-                                           coupling.raise_if_failed if coupling else None, saver, stop)
+                                           coupling.raise_if_failed if coupling else None, saver, stop, ranks)
 
         from .deck import DeckSyntaxError, Interpreter
 
@@ -488,7 +533,8 @@ def _run_in(folder, deck, values, variables, plugin, progress, chunks, allow_lar
             summary["resumed_from_step"] = int(checkpoint["step"])
         if coupling is not None:
             summary.update(coupling.stats())
-        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        if ranks.root:
+            (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     finally:
         os.chdir(cwd)
         if not keep_open:
@@ -603,13 +649,22 @@ def _settled(history, window: float) -> bool:
 
 
 def _chunked_run(lmp, nsteps: int, extra: str, chunks: int, progress: bool, settle_window: float = 0.0,
-                 check=None, saver=None, stop=None) -> int:
+                 check=None, saver=None, stop=None, ranks=None) -> int:
     """Run ``nsteps`` in chunks (progress bar); stop early on ``fix halt`` or, with
     ``settle_window`` > 0 [s] and a deck that defines ``ncontacts`` and ``erot``, once
     nothing changes any more (:func:`_settled`) — but never before the agglomerate has
     reached the wall, where the deck says where that is (``wall_hit``, an equal-style
     variable > 0 once it has: inputs/impact.lmp).  ``stop`` (:class:`StopRequest`): after a
-    signal, write a checkpoint and raise :class:`RunInterrupted`."""
+    signal, write a checkpoint and raise :class:`RunInterrupted`.  On several MPI ranks
+    (``ranks``, lammps_plugin.parallel) a signal on any rank stops all, and the stop rule is
+    rank 0's decision: every rank issues the same LAMMPS commands."""
+    from .parallel import World
+
+    ranks = ranks or World(None)
+
+    def stopping() -> bool:
+        return stop is not None and ranks.any(stop.requested)
+
     if nsteps <= 0:
         lmp.command(f"run {nsteps}{extra}")
         return 0
@@ -626,13 +681,13 @@ def _chunked_run(lmp, nsteps: int, extra: str, chunks: int, progress: bool, sett
     bar = tqdm(total=nsteps, unit="step", disable=not progress, leave=False, mininterval=1.0)
     try:
         while done < nsteps:
-            if stop is not None and stop.requested:
+            if stopping():
                 _interrupt(lmp, saver)
             n = min(size, nsteps - done)
             flags = "" if done == 0 else " pre no"
             post = " post no" if done + n < nsteps else ""
             lmp.command(f"run {n}{flags}{post}{extra}")
-            if stop is not None and stop.requested:
+            if stopping():
                 _interrupt(lmp, saver)
             if check is not None:
                 check()
@@ -645,11 +700,11 @@ def _chunked_run(lmp, nsteps: int, extra: str, chunks: int, progress: bool, sett
                 saver.chunk_done()
             if settle_window > 0:
                 if not armed:
-                    armed = float(lmp.extract_variable("wall_hit")) > 0
+                    armed = ranks.bcast(float(lmp.extract_variable("wall_hit")) > 0)
                 if armed:
                     history.append((float(lmp.get_thermo("time")), int(round(lmp.extract_variable("ncontacts"))),
                                     float(lmp.get_thermo("ke")) + float(lmp.extract_compute("erot", 0, 0))))
-                if history and _settled(history, settle_window):
+                if ranks.bcast(bool(history) and _settled(history, settle_window)):
                     lmp.command("run 0 post no")
                     break
     finally:
@@ -778,7 +833,8 @@ class _Checkpointer:
     interrupt); atomic: checkpoint.json last."""
 
     def __init__(self, lmp, out_dir: Path, deck: Path, overrides: dict, coupling, every: int,
-                 start_step: int = 0, t_origin: float | None = None, resumable: bool = True):
+                 start_step: int = 0, t_origin: float | None = None, resumable: bool = True, ranks=None):
+        self.root = ranks is None or ranks.root    # LAMMPS writes the restart file from rank 0; JSON too
         self.lmp, self.out_dir, self.deck, self.overrides = lmp, Path(out_dir), deck, overrides
         self.coupling, self.every, self.count = coupling, every, 0
         self.start_step = start_step            # the step the whole run began at
@@ -797,7 +853,9 @@ class _Checkpointer:
         # folder: files by their own names (a folder path with a space would split the command)
         step = int(self.lmp.get_thermo("step"))
         restart, bem_state = f"checkpoint.{step}.restart", f"bem_state.{step}.npz"
-        self.lmp.command(f"write_restart {restart}")
+        self.lmp.command(f"write_restart {restart}")    # collective; one file, any rank count reads it
+        if not self.root:
+            return
         if self.coupling is not None:
             self.coupling.save_state(self.out_dir / bem_state)
         info = {"step": step, "deck": str(self.deck), "overrides": self.overrides, "start_step": self.start_step,
