@@ -177,3 +177,38 @@ compute pid all property/local patom1 patom2
         assert len(mine) == n and (mine != 0).all()
     finally:
         L.close()
+
+
+def _thermo(text: str) -> np.ndarray:
+    rows = []
+    for block in text.split("   Step ")[1:]:
+        for line in block.splitlines()[1:]:
+            parts = line.split()
+            if len(parts) != 4 or not parts[0].isdigit():
+                break
+            rows.append([float(p) for p in parts])
+    return np.array(rows)
+
+
+def test_hybrid_overlay_and_the_wall_on_two_ranks(plugin):
+    """`pair_style hybrid/overlay marshall zero` gives the trajectory of plain `marshall` (pair
+    zero adds nothing), on 2 ranks; fix wall/marshall finds the sub-style (force->pair_match)
+    and its contact count is the sum over the ranks (the 36 spheres of the bottom layer)."""
+    deck = ROOT / "tests" / "hybrid_bed.lmp"
+    out = {}
+    for h in (0, 1):
+        res = subprocess.run([_bin("mpirun"), "-np", "2", _bin("lmp"), "-in", str(deck), "-log", "none", "-var",
+                              "plugin", plugin, "-var", "hybrid", str(h)], cwd=ROOT, capture_output=True, text=True,
+                             timeout=300)
+        assert res.returncode == 0, res.stdout[-1500:]
+        out[h] = _thermo(res.stdout)
+    assert out[0].shape == (5, 4) and out[0][0, 2] == 36
+    np.testing.assert_allclose(out[1], out[0], rtol=1e-12, atol=0)
+
+
+def test_wall_in_a_periodic_dimension_is_refused(plugin):
+    res = subprocess.run([_bin("lmp"), "-in", str(ROOT / "tests" / "hybrid_bed.lmp"), "-log", "none", "-var",
+                          "plugin", plugin, "-var", "hybrid", "0", "-var", "boundary_z", "p"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0
+    assert "fix wall/marshall: the box is periodic in z" in res.stdout + res.stderr
