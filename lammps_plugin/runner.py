@@ -146,8 +146,11 @@ def run_deck(deck, variables: dict | None = None, out_dir=None, *, progress: boo
     stop = StopRequest(active=handle_signals)
     try:
         with stop:
-            return _run_in(folder, deck, values, variables, plugin, progress and ranks.root, chunks, allow_large_dt,
-                           keep_open, inputs_dir, setup_hook, checkpoint_every, resume, checkpoint, stop, ranks)
+            session = _Session(folder, deck, values, variables, plugin, progress=progress and ranks.root,
+                               chunks=chunks, allow_large_dt=allow_large_dt, inputs_dir=inputs_dir,
+                               setup_hook=setup_hook, checkpoint_every=checkpoint_every, resume=resume,
+                               checkpoint=checkpoint, stop=stop, ranks=ranks)
+            return session.run(keep_open)
     except RunInterrupted as exc:
         exc.run_dir = folder.path
         folder.write_status("interrupted", deck, values, variables, f"interrupted at step {exc.step}",
@@ -457,89 +460,112 @@ def _session_log(out_dir: Path, resume: bool) -> str:
     raise DeckError(f"resume: {out_dir} holds 100000 resumed sessions' logs already")
 
 
-def _run_in(folder, deck, values, variables, plugin, progress, chunks, allow_large_dt, keep_open, inputs_dir,
-            setup_hook, checkpoint_every, resume, checkpoint, stop, ranks) -> RunResult:
-    out_dir = folder.path
-    cwd = os.getcwd()
-    os.chdir(out_dir)
-    t0 = time.perf_counter()
-    lmp = new_lammps(log=_session_log(out_dir, resume), comm=ranks.comm)
-    try:
-        if plugin is not None:
-            from .contact_plugin import load
+class _Session:
+    """One session of a run in its folder: the LAMMPS instance on the ranks of ``ranks``
+    (lammps_plugin.parallel.World: its communicator, rank 0 writes), the deck read as LAMMPS reads
+    it, and what the session has done so far (steps, the set-up check, the electrostatics
+    coupling, the step the whole run began at).  LAMMPS runs in the run folder (files by their
+    own names: a folder path with a space would split LAMMPS's command line), so the session
+    changes the working directory for its duration and puts it back."""
 
-            load(lmp, plugin)
-        for k, v in {**variables, "inputs": _lammps_path(inputs_dir, out_dir, "inputs")}.items():
-            lmp.command(f"variable {k} index {_lammps_word(k, v, out_dir)}")
+    def __init__(self, folder, deck, values, variables, plugin, *, progress, chunks, allow_large_dt, inputs_dir,
+                 setup_hook, checkpoint_every, resume, checkpoint, stop, ranks):
+        self.folder, self.out_dir, self.deck = folder, folder.path, deck
+        self.values, self.variables, self.plugin = values, variables, plugin
+        self.progress, self.chunks, self.allow_large_dt = progress, chunks, allow_large_dt
+        self.inputs_dir, self.setup_hook, self.checkpoint_every = inputs_dir, setup_hook, checkpoint_every
+        self.resume, self.checkpoint, self.stop, self.ranks = resume, checkpoint, stop, ranks
+        self.lmp = None
+        self.steps = 0                 # steps run in this session
+        self.checked = False           # set-up checks done (before the first run)
+        self.coupling = None           # the BEM callback, once the deck declared fix bem
         # a resumed run continues the counts of the session(s) before the checkpoint
-        state = {"steps": 0, "checked": False, "coupling": None,
-                 "start_step": int(checkpoint.get("start_step", 0)) if checkpoint else None}
+        self.start_step = int(checkpoint.get("start_step", 0)) if checkpoint else None
+        self.t0 = time.perf_counter()
 
-        def on_run(n_token: str, extra: str) -> None:
-            """Every run of the deck, wherever it sits (lammps_plugin.deck): set-up checks and the
-            callback before the first one (and as soon as a run finds fix bem), then the run in
-            chunks with progress, stop rule and checkpoints."""
-            nsteps = int(round(float(n_token)))
-            first = not state["checked"]
-            if state["start_step"] is None:
-                state["start_step"] = int(lmp.get_thermo("step"))
-            if first:
-                _check_setup(lmp, values, allow_large_dt)
-                state["checked"] = True
-            if state["coupling"] is None and lmp.has_id("fix", "bem"):  # the deck declared the callback
-                if ranks.size > 1:
-                    raise DeckError(f"fix bem: the electrostatics (BEM) coupling runs on one MPI rank only "
-                                    f"({ranks.size} given)")
-                from .coupling import attach  # neutral scenes never import the BEM
-
-                state["coupling"] = attach(lmp, "bem")
-                stop.coupling = state["coupling"]
-                if stop.requested:
-                    stop.coupling.request_halt()
-                bem_file = out_dir / checkpoint.get("bem_state", "bem_state.npz") if checkpoint else None
-                if bem_file is not None and bem_file.exists():
-                    state["coupling"].load_state(bem_file)
-            if first and setup_hook is not None:
-                setup_hook(lmp)
-            coupling = state["coupling"]
-            # the deck's stop policy: equal-style `settle` [s] if it defines one
-            settle = float(lmp.extract_variable("settle")) if lmp.has_id("variable", "settle") else 0.0
-            if re.search(r"\bupto\b", extra):  # run N upto: N is a target step
-                extra = re.sub(r"\bupto\b", "", extra)
-                nsteps -= int(lmp.get_thermo("step"))
-            saver = _Checkpointer(lmp, out_dir, deck, {k: v for k, v in variables.items() if k != "resume"},
-                                  coupling, checkpoint_every, state["start_step"],
-                                  t0 - (float(checkpoint.get("wall_s", 0.0)) if checkpoint else 0.0),
-                                  resumable="resume" in values, ranks=ranks)
-            folder.stepped = True
-            state["steps"] += _chunked_run(lmp, nsteps, extra, chunks, progress, settle,
-                                           coupling.raise_if_failed if coupling else None, saver, stop, ranks)
-
-        from .deck import DeckSyntaxError, Interpreter
-
+    def run(self, keep_open: bool) -> RunResult:
+        cwd = os.getcwd()
+        os.chdir(self.out_dir)
+        self.lmp = lmp = new_lammps(log=_session_log(self.out_dir, self.resume), comm=self.ranks.comm)
         try:
-            Interpreter(lmp, on_run).run_file(deck)
-        except DeckSyntaxError as exc:
-            raise DeckError(f"deck {deck.name}: {exc}") from None
-        if state["checked"]:
-            _dump_final_frame(lmp, values)
-        steps_run, coupling = state["steps"], state["coupling"]
-        wall = time.perf_counter() - t0
-        if checkpoint is not None:   # the whole run: the steps and wall time before the checkpoint too
+            if self.plugin is not None:
+                from .contact_plugin import load
+
+                load(lmp, self.plugin)
+            for k, v in {**self.variables, "inputs": _lammps_path(self.inputs_dir, self.out_dir, "inputs")}.items():
+                lmp.command(f"variable {k} index {_lammps_word(k, v, self.out_dir)}")
+            from .deck import DeckSyntaxError, Interpreter
+
+            try:
+                Interpreter(lmp, self.on_run).run_file(self.deck)
+            except DeckSyntaxError as exc:
+                raise DeckError(f"deck {self.deck.name}: {exc}") from None
+            if self.checked:
+                _dump_final_frame(lmp, self.values)
+            summary = self.summary()
+            if self.ranks.root:
+                (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        finally:
+            os.chdir(cwd)
+            if not keep_open:
+                lmp.close()
+        return RunResult(out_dir=self.out_dir, summary=summary, lmp=lmp if keep_open else None,
+                         coupling=self.coupling)
+
+    def on_run(self, n_token: str, extra: str) -> None:
+        """Every run of the deck, wherever it sits (lammps_plugin.deck): set-up checks and the
+        callback before the first one (and as soon as a run finds fix bem), then the run in
+        chunks with progress, stop rule and checkpoints."""
+        lmp, checkpoint = self.lmp, self.checkpoint
+        nsteps = int(round(float(n_token)))
+        first = not self.checked
+        if self.start_step is None:
+            self.start_step = int(lmp.get_thermo("step"))
+        if first:
+            _check_setup(lmp, self.values, self.allow_large_dt)
+            self.checked = True
+        if self.coupling is None and lmp.has_id("fix", "bem"):  # the deck declared the callback
+            if self.ranks.size > 1:
+                raise DeckError(f"fix bem: the electrostatics (BEM) coupling runs on one MPI rank only "
+                                f"({self.ranks.size} given)")
+            from .coupling import attach  # neutral scenes never import the BEM
+
+            self.coupling = attach(lmp, "bem")
+            self.stop.coupling = self.coupling
+            if self.stop.requested:
+                self.coupling.request_halt()
+            bem_file = self.out_dir / checkpoint.get("bem_state", "bem_state.npz") if checkpoint else None
+            if bem_file is not None and bem_file.exists():
+                self.coupling.load_state(bem_file)
+        if first and self.setup_hook is not None:
+            self.setup_hook(lmp)
+        coupling = self.coupling
+        # the deck's stop policy: equal-style `settle` [s] if it defines one
+        settle = float(lmp.extract_variable("settle")) if lmp.has_id("variable", "settle") else 0.0
+        if re.search(r"\bupto\b", extra):  # run N upto: N is a target step
+            extra = re.sub(r"\bupto\b", "", extra)
+            nsteps -= int(lmp.get_thermo("step"))
+        saver = _Checkpointer(lmp, self.out_dir, self.deck, {k: v for k, v in self.variables.items() if k != "resume"},
+                              coupling, self.checkpoint_every, self.start_step,
+                              self.t0 - (float(checkpoint.get("wall_s", 0.0)) if checkpoint else 0.0),
+                              resumable="resume" in self.values, ranks=self.ranks)
+        self.folder.stepped = True
+        self.steps += _chunked_run(lmp, nsteps, extra, self.chunks, self.progress, settle,
+                                   coupling.raise_if_failed if coupling else None, saver, self.stop, self.ranks)
+
+    def summary(self) -> dict:
+        """summary.json: the whole run's steps and wall time, those before the checkpoint too."""
+        checkpoint, steps_run = self.checkpoint, self.steps
+        wall = time.perf_counter() - self.t0
+        if checkpoint is not None:
             steps_run += int(checkpoint["step"]) - int(checkpoint.get("start_step", 0))
             wall += float(checkpoint.get("wall_s", 0.0))
-        summary = _summary(lmp, deck, values, variables, steps_run, wall)
+        summary = _summary(self.lmp, self.deck, self.values, self.variables, steps_run, wall)
         if checkpoint is not None:
             summary["resumed_from_step"] = int(checkpoint["step"])
-        if coupling is not None:
-            summary.update(coupling.stats())
-        if ranks.root:
-            (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    finally:
-        os.chdir(cwd)
-        if not keep_open:
-            lmp.close()
-    return RunResult(out_dir=out_dir, summary=summary, lmp=lmp if keep_open else None, coupling=coupling)
+        if self.coupling is not None:
+            summary.update(self.coupling.stats())
+        return summary
 
 
 CONTACT_MODELS = ("marshall", "lammps")
