@@ -117,3 +117,19 @@ def test_plugin_path_prints_the_compiled_plugin():
     assert res.returncode == 0, res.stderr
     path = Path(res.stdout.strip())
     assert path.is_absolute() and path.name == "marshallplugin.so" and path.is_file()
+
+
+def test_mpi_launch_without_a_venv_asks_for_the_set_up_once(tmp_path):
+    """P processes must not build one .venv at once: in a checkout without .venv an MPI launch
+    stops with one line (from rank 0) naming the one-process set-up, and creates nothing."""
+    import shutil
+
+    shutil.copytree(ROOT / "driver", tmp_path / "driver")
+    shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
+    python = shutil.which("python3") or sys.executable
+    res = subprocess.run([str(BIN / "mpirun"), "-np", "2", python, str(tmp_path / "driver" / "run.py"),
+                          "--plugin-path"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "set it up once in one process: python3 driver/run.py --plugin-path" in lines[0]
+    assert not (tmp_path / ".venv").exists()
