@@ -275,7 +275,10 @@ def test_ctrl_c_stops_the_sweep_and_the_same_command_continues(tmp_path):
     write(d / "s.json", spec(d / "out", fixed={**FIXED, "settle_window": 0, "charged": 0}, cases={
         "a": {}, "b": {"tmax": 2e-3}}))
     cmd = [sys.executable, SWEEP, "s.json", "--workers", "1", "--no-progress", "--table", "t.csv"]
-    p = subprocess.Popen(cmd, cwd=d, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    # SIGINT as a terminal gives it, whatever this test runs under (a shell's background job
+    # starts with SIGINT ignored, and a Python started so installs no KeyboardInterrupt)
+    p = subprocess.Popen(cmd, cwd=d, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         t0 = time.monotonic()
         while time.monotonic() - t0 < 120 and p.poll() is None:
