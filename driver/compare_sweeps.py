@@ -20,6 +20,9 @@ import math
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from lammps_plugin.results_table import case_order  # noqa: E402  (the study's one case order)
+
 NAN = float("nan")
 COLUMNS = ("vim", "case", "n_runs", "theta_fr_mean", "theta_fr_std")
 
@@ -59,15 +62,6 @@ def load(path: Path) -> dict:
     return out
 
 
-def _case_order(case: str):
-    if case == "neutral":
-        return (0, 0.0, case)
-    try:
-        return (1, float(case[2:]), case) if case.startswith("kp") else (2, 0.0, case)
-    except ValueError:
-        return (2, 0.0, case)
-
-
 def delta(t: dict, v: float, case: str):
     """ΔΘ_fr = Θ_neutral - Θ_case ± SE at v_im ``v``; NaN where either row is missing."""
     if (v, "neutral") not in t or (v, case) not in t:
@@ -101,7 +95,7 @@ def main(argv=None):
     except TableError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    cases = sorted({k[1] for k in tb}, key=_case_order)
+    cases = sorted({k[1] for k in tb}, key=case_order)
     charged = [c for c in cases if c != "neutral"] if "neutral" in cases else []   # ΔΘ needs a neutral case
     vims = sorted({k[0] for k in tb})
     print(f"Θ_fr ± SE ({lb}; in brackets {la}); `*`: |{lb} − {la}| > 2 SE of the difference\n")
