@@ -23,7 +23,6 @@ before/after tables of the plugin itself).
 """
 from __future__ import annotations
 
-import argparse
 import os
 import re
 import statistics
@@ -72,13 +71,22 @@ def run_case(style: str, plugin: str, n: int, ranks: int, steps: int, folder: Pa
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    from lammps_plugin.cli import Parser
+
+    ap = Parser(prog="bench_contact_scale.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10000, 100000])
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seconds", type=float, default=2.0, help="about this long per run [s]")
     ap.add_argument("--against", help="another build of the plugin instead of granular jkr")
     args = ap.parse_args()
+    for name, values, lo in (("--sizes", args.sizes, 8), ("--ranks", args.ranks, 1), ("--repeats", [args.repeats], 1)):
+        if min(values) < lo:
+            ap.error(f"argument {name}: {min(values)}; allowed: integers >= {lo}")
+    if not args.seconds > 0:
+        ap.error(f"argument --seconds: {args.seconds}; allowed: > 0 s")
+    if args.against and not Path(args.against).is_file():
+        ap.error(f"argument --against: {args.against} is not a file; allowed: a built marshallplugin.so")
     from lammps_plugin.contact_plugin import plugin_path
 
     plugin = str(plugin_path(verbose=True))
@@ -122,4 +130,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except KeyboardInterrupt:    # the cases in flight got the signal too; nothing to resume
+        print("error: interrupted; the tables above are the cases finished", file=sys.stderr)
+        sys.exit(130)

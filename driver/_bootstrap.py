@@ -40,26 +40,20 @@ def ensure_venv() -> None:
         STAMP.write_text(_hash())
 
 
-def _mpi_ranks(kind: str = "SIZE") -> int:
-    """Ranks of an MPI launch (mpirun/srun), 1 without one (as lammps_plugin.parallel reads
-    it); with kind "RANK" this process's rank (0 without a launch)."""
-    for name in ("PMI_", "OMPI_COMM_WORLD_", "MV2_COMM_WORLD_", "PMIX_"):
-        value = os.environ.get(name + kind, "").strip()
-        if value.isdigit():
-            return int(value)
-    return 1 if kind == "SIZE" else 0
-
-
 def reexec_in_venv() -> None:
     """Ensure the venv, then replace this process by the same script under its python."""
     if in_venv() and STAMP.exists() and STAMP.read_text().strip() == _hash():
         return
     ready = PY.exists() and STAMP.exists() and STAMP.read_text().strip() == _hash()
-    if not ready and _mpi_ranks() > 1:    # P processes would build one venv at once
-        if _mpi_ranks("RANK") == 0:
-            print(f"error: .venv is not set up (or pyproject.toml changed) and this is an MPI launch of "
-                  f"{_mpi_ranks()} ranks; set it up once in one process: python3 driver/run.py --plugin-path",
-                  file=sys.stderr)
-        sys.exit(2)
+    if not ready:
+        sys.path.insert(0, str(ROOT))
+        from lammps_plugin.parallel import launched_rank, launched_size   # standard library only
+
+        if launched_size() > 1:    # P processes would build one venv at once
+            if launched_rank() == 0:
+                print(f"error: .venv is not set up (or pyproject.toml changed) and this is an MPI launch of "
+                      f"{launched_size()} ranks; set it up once in one process: python3 driver/run.py "
+                      "--plugin-path", file=sys.stderr)
+            sys.exit(2)
     ensure_venv()
     os.execv(str(PY), [str(PY), *sys.argv])

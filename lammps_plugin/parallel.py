@@ -14,18 +14,28 @@ from __future__ import annotations
 
 import os
 
-#: environment variables in which MPI launchers state the number of ranks of the job
-#: (MPICH/Hydra and Slurm's PMI: PMI_SIZE; Open MPI; MVAPICH; PMIx)
-SIZE_VARIABLES = ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "MV2_COMM_WORLD_SIZE", "PMIX_SIZE")
+#: prefixes of the environment variables in which MPI launchers state the job's number of
+#: ranks (..._SIZE) and this process's rank (..._RANK): MPICH/Hydra and Slurm's PMI, Open MPI,
+#: MVAPICH, PMIx
+LAUNCHER_PREFIXES = ("PMI_", "OMPI_COMM_WORLD_", "MV2_COMM_WORLD_", "PMIX_")
+
+
+def _launcher(kind: str, default: int) -> int:
+    for prefix in LAUNCHER_PREFIXES:
+        value = os.environ.get(prefix + kind, "").strip()
+        if value.isdigit():
+            return int(value)
+    return default
 
 
 def launched_size() -> int:
     """Number of ranks the launcher started (1 without a launcher)."""
-    for name in SIZE_VARIABLES:
-        value = os.environ.get(name)
-        if value and value.strip().isdigit():
-            return int(value)
-    return 1
+    return _launcher("SIZE", 1)
+
+
+def launched_rank() -> int:
+    """This process's rank as the launcher numbers it (0 without a launcher)."""
+    return _launcher("RANK", 0)
 
 
 class World:

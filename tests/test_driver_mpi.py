@@ -124,7 +124,8 @@ def test_mpi_launch_without_a_venv_asks_for_the_set_up_once(tmp_path):
     stops with one line (from rank 0) naming the one-process set-up, and creates nothing."""
     import shutil
 
-    shutil.copytree(ROOT / "driver", tmp_path / "driver")
+    for part in ("driver", "lammps_plugin"):      # a checkout's code, without its .venv
+        shutil.copytree(ROOT / part, tmp_path / part, ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
     python = shutil.which("python3") or sys.executable
     res = subprocess.run([str(BIN / "mpirun"), "-np", "2", python, str(tmp_path / "driver" / "run.py"),

@@ -216,18 +216,6 @@ void FixMarshallHistory::post_neighbor()
   built = 1;
 }
 
-long FixMarshallHistory::ncontacts() const
-{
-  if (!built || !pair || !pair->list) return 0;
-  long n = 0;
-  const NeighList *list = pair->list;
-  for (int ii = 0; ii < list->inum; ii++) {
-    const int i = list->ilist[ii];
-    for (int jj = 0; jj < list->numneigh[i]; jj++) n += firstflag[i][jj];
-  }
-  return n;
-}
-
 void FixMarshallHistory::grow_arrays(int nmax)
 {
   const int old = maxatom_peratom;

@@ -82,8 +82,6 @@ class FixMarshallHistory : public Fix {
   // beside the neighbor list (valid from post_neighbor on): flag 1 = a contact
   int **firstflag;
   double **firstvalue;
-  // number of contacts now held beside the list (for tests and memory accounting)
-  long ncontacts() const;
 
  private:
   // per-neighbour buffers, in list order
