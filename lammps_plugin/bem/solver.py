@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import spheretree, translate
+from . import fmm, spheretree, translate
 from .gmres import gmres
 from .mesh import degree_from_n_patches, sphere_grid
 from ..constants import EPS0
@@ -220,12 +220,13 @@ class Solver:
     ``parallel``: numba-parallel pair kernels (default: only for N > 100, where the
     work per call dwarfs the parallel start-up).  From ``tree_min`` (= ``TREE_MIN_N``,
     200) spheres on, far spheres enter through the cell multipoles of an octree
-    (:mod:`.spheretree`, same truncation tolerance).  :meth:`rotate_warm_start` turns the
+    (:mod:`.spheretree`, same truncation tolerance), by the fast multipole method of
+    :mod:`.fmm` (``far_field="fmm"``, default) or as a treecode (``"tree"``).  :meth:`rotate_warm_start` turns the
     stored solution with the spheres (the coupling does it for fragments that spun).
     """
 
     def __init__(self, radii, charges, kappa_p, kappa_0=1.0, *, n_patches=392, tol=1e-4,
-                 maxiter=600, on_fail="warn", parallel=None):
+                 maxiter=600, on_fail="warn", parallel=None, far_field="fmm"):
         self.radii, self.charges, self.kappa_p, self.kappa_0, self.tol = _validate_static(
             radii, charges, kappa_p, kappa_0, tol)
         self.L = degree_from_n_patches(n_patches)
@@ -253,6 +254,10 @@ class Solver:
         # far spheres through cell multipoles (spheretree.py) from this many spheres on:
         # at N = 1000 that is 1.4x faster per evaluation, at N = 50 there is nothing to group
         self.tree_min = TREE_MIN_N
+        if far_field not in ("fmm", "tree"):
+            raise ValueError(f"far_field must be 'fmm' or 'tree', got {far_field!r}")
+        #: far field from tree_min on: "fmm" (cell-to-cell, :mod:`.fmm`) or "tree" (cell-to-sphere)
+        self.far_field = far_field
 
     def rotate_warm_start(self, rotations) -> None:
         """Turn the stored solution (the next solve's initial guess) with the spheres:
@@ -296,23 +301,39 @@ class Solver:
     # -- the solve: rotation-based M2L (translate.py) ---------------------------
     def _local(self, centers, C, Q, tol_f, tree=None):
         """Local coefficients (N, (Q+1)^2) of the potential of the other spheres on each S_i
-        (far spheres grouped into the cells of ``tree``, a :class:`.spheretree.SphereTree`)."""
+        (far spheres through the cells of ``tree``, a :class:`.spheretree.SphereTree`: by the
+        FMM of :mod:`.fmm`, or by the treecode when ``far_field == "tree"``)."""
         B = np.empty((self.N, (Q + 1) ** 2))
         C = np.ascontiguousarray(C, float)
-        if tree is not None:
+        if tree is not None and self.far_field == "tree":
             t = tree
             spheretree.m2l_local_tree(
                 centers, self.radii, C, self.L, Q, float(np.log(tol_f)),
                 spheretree.acceptance(self.L, tol_f), t.z, t.R, t.perm, t.first, t.count,
                 t.child0, t.nchild, *translate.sparse_tables(self.L), spheretree.m2m_table(self.L), B)
             return B
+        if tree is not None:
+            return fmm.m2l_local_fmm(centers, self.radii, C, self.L, Q, tol_f, tree,
+                                     self._fmm_lists(tree, tol_f), B)
         kern = translate.m2l_local if self._parallel else translate.m2l_local_serial
         kern(centers, self.radii, C, self.L, Q, self.L,
              float(np.log(tol_f)), *translate.sparse_tables(self.L), B)
         return B
 
-    def _local_monopoles(self, centers, Q, tol_f):
+    def _fmm_lists(self, tree, tol_f):
+        """The FMM's interaction lists for this geometry, one per quarter decade of tolerance."""
+        key = fmm.list_tolerance(tol_f)
+        if key not in self._lists:
+            self._lists[key] = fmm.interaction_lists(tree, spheretree.acceptance(self.L, key))
+        return self._lists[key]
+
+    def _local_monopoles(self, centers, Q, tol_f, tree=None):
         B = np.empty((self.N, (Q + 1) ** 2))
+        if tree is not None and self.far_field == "fmm":
+            C = np.zeros((self.N, self.grid.ncoef))
+            C[:, 0] = self.c00
+            return fmm.m2l_local_fmm(centers, self.radii, C, self.L, Q, tol_f, tree,
+                                     self._fmm_lists(tree, tol_f), B, pcap=0)
         kern = translate.monopole_local if self._parallel else translate.monopole_local_serial
         kern(centers, self.radii, self.radii * self.c00, Q, float(np.log(tol_f)),
              translate.legendre_norms(Q), B)
@@ -347,6 +368,7 @@ class Solver:
 
         coupled = np.any(self.dk != 0.0)
         tree = spheretree.build_tree(centers, self.radii) if N >= self.tree_min else None
+        self._lists = {}                     # the FMM's interaction lists of this geometry
 
         def local(C, Q, tol_f):
             return self._local(centers, C, Q, tol_f, tree)
@@ -356,7 +378,7 @@ class Solver:
             # current densities -- the residual, the forces and the energy.  At a cold start
             # those of the fixed monopoles; then updated by superposition with each GMRES
             # correction y, evaluated to the accuracy its size needs (|y| << |x| when warm).
-            Bmono = self._local_monopoles(centers, L + 1, field_tol)
+            Bmono = self._local_monopoles(centers, L + 1, field_tol, tree)
             # ||b||, b = -D^-1 dk Pi[(e(monopoles) + e_ext) . n]
             bnorm = np.linalg.norm(-scale * (en_coeffs(Bmono) + en_ext))
             if self._x is None:
@@ -398,7 +420,7 @@ class Solver:
                 warnings.warn(msg, BEMConvergenceWarning, stacklevel=2)
         else:
             x, it, res = np.zeros((N, nc - 1)), 0, 0.0
-            Bf = self._local_monopoles(centers, L + 1, field_tol)      # sigma_b = 0: monopoles only
+            Bf = self._local_monopoles(centers, L + 1, field_tol, tree)  # sigma_b = 0: monopoles only
         self._x = x.copy()
         C = coeffs(x, True)
         return self._postprocess_m2l(centers, X, C, Bf, eext, it, res)

@@ -207,10 +207,11 @@ def _srot(v, tmp, lmax, ptr, col, val):
 
 
 @njit(fastmath=True, cache=True)
-def _m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc,
-                Tv, T, out):
+def _m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, pcap, nsph, log_tol, Jp, Jc, Jv, Tp,
+                Tc, Tv, T, out):
     """out[i] = local coefficients (degree <= Q, scale ai) at the target centre xi of the
-    exterior series sum_lm A[j, lm] (src_r[j]/|X|)^(l+1) Y_lm about src_c[j], j in idx[:nidx]."""
+    exterior series sum_lm A[j, lm] (src_r[j]/|X|)^(l+1) Y_lm about src_c[j], j in idx[:nidx]
+    (source degree <= pcap for the spheres j < nsph, <= L for the cells beyond)."""
     ncQ = (Q + 1) * (Q + 1)
     va = np.empty(ncQ)
     vb = np.empty(ncQ)
@@ -231,12 +232,13 @@ def _m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, pcap, log_tol, Jp, 
         d2 = xi[2] - src_c[j, 2]
         rho2 = d0 * d0 + d1 * d1
         D = np.sqrt(rho2 + d2 * d2)
-        p = min(L, pcap)
+        cap = pcap if j < nsph else L
+        p = min(L, cap)
         rp = aj / (D - ai)
         if rp < 1.0:
             need = int(np.ceil(log_tol / np.log(rp))) - 1
             if need < p:
-                p = max(need, 0 if pcap == 0 else 1)
+                p = max(need, 0 if cap == 0 else 1)
         q = Q
         rq = ai / (D - aj)
         if rq < 1.0:
@@ -324,7 +326,7 @@ def m2l_local(centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T,
     for k in prange(N):
         i = interleaved(k, N)
         idx = _others(i, N)
-        _m2l_target(i, centers[i], radii[i], centers, radii, A, idx, N - 1, L, Q, pcap, log_tol,
+        _m2l_target(i, centers[i], radii[i], centers, radii, A, idx, N - 1, L, Q, pcap, N, log_tol,
                     Jp, Jc, Jv, Tp, Tc, Tv, T, out)
 
 
@@ -335,7 +337,7 @@ def m2l_local_serial(centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc,
     A = exterior_coefficients(C, radii, L)
     for i in range(N):
         idx = _others(i, N)
-        _m2l_target(i, centers[i], radii[i], centers, radii, A, idx, N - 1, L, Q, pcap, log_tol,
+        _m2l_target(i, centers[i], radii[i], centers, radii, A, idx, N - 1, L, Q, pcap, N, log_tol,
                     Jp, Jc, Jv, Tp, Tc, Tv, T, out)
 
 
