@@ -238,8 +238,9 @@ def treecode_rows(quick, x):
 
 
 def octree_rows(quick):
-    """Far spheres through octree cell multipoles (bem/spheretree.py, used from 200 spheres on)
-    against pair-by-pair translations, same settings (392 nodes, tol 1e-4), cold solves."""
+    """Far spheres through octree cell multipoles (bem/spheretree.py, used from 200 spheres on),
+    as a treecode and by the FMM (bem/fmm.py, the default), against pair-by-pair translations,
+    same settings (392 nodes, tol 1e-4), cold solves."""
     import bem_benchmark as B
 
     from lammps_plugin import bem
@@ -248,8 +249,9 @@ def octree_rows(quick):
     for n in ((200,) if quick else (200, 1000)):
         x, q = B.system(n)
         res = {}
-        for label, tree_min in (("pair by pair", 10 ** 9), ("octree cells", 2)):
-            S = bem.Solver(np.full(n, RP), q, 10.0)
+        for label, tree_min, far in (("pair by pair", 10 ** 9, "fmm"), ("treecode", 2, "tree"),
+                                     ("FMM", 2, "fmm")):
+            S = bem.Solver(np.full(n, RP), q, 10.0, far_field=far)
             S.tree_min = tree_min
 
             def run():
@@ -261,7 +263,7 @@ def octree_rows(quick):
             rows.append(dict(workload=f"{n}-particle agglomerate, κp=10, cold solve", knob="far field", value=label,
                              force_err=float(np.abs(r.forces - ref.forces).max() / np.abs(ref.forces).max()),
                              u_err=abs(r.interaction_energy - ref.interaction_energy) / abs(ref.interaction_energy),
-                             time_s=t, iterations=r.iterations, default=tree_min == 2))
+                             time_s=t, iterations=r.iterations, default=label == "FMM"))
     return rows
 
 
@@ -397,9 +399,12 @@ def build(out: Path, quick: bool, tables: dict | None = None) -> str:
                                 ("p", "order"), ("max field error", "force_err"), ("time [s]", "time_s")]),
           "## Far field of many spheres: octree cells (N ≥ 200)", "",
           "From 200 spheres on the solver takes far spheres through the cell multipoles of an octree "
-          "(lammps_plugin/bem/spheretree.py; a cell enters whole when (R_cell + a_i)/distance ≤ min(0.7, tol^(1/(L+1))), "
-          "so its truncation is bounded by the pair translations' tolerance). Errors: against the same solve "
-          "pair by pair.", "",
+          "(lammps_plugin/bem/spheretree.py). Treecode: a cell enters a sphere's local expansion whole when "
+          "(R_cell + a_i)/distance ≤ θ = min(0.7, tol^(1/(L+1))); FMM (lammps_plugin/bem/fmm.py, the default): "
+          "two cells exchange expansions (M2L, then exact L2L down to the spheres) when "
+          "(R_A + R_B)/distance ≤ θ; either way the truncation is bounded by the pair translations' tolerance. "
+          "Errors: against the same solve pair by pair. Cost against N: `python3 benchmarks/bench_bem_scale.py` "
+          "(docs/performance.md).", "",
           fmt_table(oct_rows, cols),
           "## 50-particle impact: patches per particle (error on the dynamics)", "",
           f"Charged impact (κp = 10, seed 1, v_im = 0.25 m/s, {imp_tmax * 1e6:g} µs window containing the impact, "

@@ -266,6 +266,9 @@ class Coupling:
     _view_key: tuple = ()
     _views: tuple = ()
     _pair_scales: np.ndarray | None = None     # update_rule.pair_scales at the last solve
+    _fallback_address: int = 0                 # the ctypes thunk of raw_callback (held_callback)
+    #: hold forces in the compiled callback (held_callback.py); False: every callback in Python
+    compiled_hold = True
 
     def _intersection(self, ntimestep, i, j, d):
         a = self.patch_radii
@@ -393,7 +396,7 @@ class Coupling:
             self._set_energy(self.lmp.lmp, self._fix_id_c, energy)
             self.n_updates += 1
             if adapt > 0.0:
-                self.last_forces = forces
+                self.last_forces = np.ascontiguousarray(forces, dtype=float)
                 self.last_positions = pos.copy()
                 self._pair_scales = update_rule.pair_scales(self.last_positions, self.patch_radii, self.settings.rp)
                 self.last_fragments = update_rule.fragments(pos, self.patch_radii, self.settings.rp)
@@ -408,6 +411,31 @@ class Coupling:
             self._fail(exc, f)
         finally:
             self.bem_time_s += time.perf_counter() - t0
+
+    @cached_property
+    def _slots(self) -> np.ndarray:
+        """The compiled callback's address table (:mod:`.held_callback`)."""
+        from .held_callback import NSLOTS
+        return np.zeros(NSLOTS, np.int64)
+
+    @cached_property
+    def _params(self) -> np.ndarray:
+        return np.array([self.settings.adapt], float)
+
+    def publish(self) -> None:
+        """Refresh the compiled callback's table after Python ran (a solve replaces the arrays,
+        a reorder the id order); collect the callbacks it held meanwhile."""
+        from . import held_callback
+
+        self.n_skipped += held_callback.take_held(self._slots)
+        hold = None
+        if (self.compiled_hold and self.error is None and self.settings.adapt > 0.0
+                and self.last_forces is not None and len(self.ids) > 1):
+            hold = (self.last_positions, self.last_forces, self._pair_scales, self.last_fragments,
+                    self._rotations)
+        held_callback.publish(self._slots, ids=self.ids, order=self._order, pos=self._pos,
+                              radii=self.patch_radii, params=self._params,
+                              fallback_address=self._fallback_address, hold=hold)
 
     @cached_property
     def _pos(self) -> np.ndarray:
@@ -440,6 +468,8 @@ class Coupling:
         return np.asarray(res.forces, dtype=float), float(res.interaction_energy)
 
     def stats(self) -> dict:
+        if self._fallback_address:
+            self.publish()                  # collects the callbacks held in compiled code
         it = np.array(self.iterations) if self.iterations else np.zeros(0)
         return {
             "bem_mode": self.mode,
@@ -455,6 +485,8 @@ class Coupling:
 
     def save_state(self, path):
         """Charges by id and the last BEM solution (the warm start), for restarts."""
+        if self._fallback_address:
+            self.publish()
         warm = getattr(self.solver, "_x", None) if self.solver is not None else None
         np.savez(path, ids=self.ids, q=self.charges, n_updates=self.n_updates, n_skipped=self.n_skipped,
                  bem_time_s=self.bem_time_s, iterations=np.asarray(self.iterations, dtype=np.int64),
@@ -470,6 +502,8 @@ class Coupling:
             self.iterations, self.residuals = list(d["iterations"]), list(d["residuals"])
         if self.solver is not None and d["warm"].size:
             self.solver._x = np.array(d["warm"])
+        if self._fallback_address:
+            self.publish()
 
     def raise_if_failed(self):
         if self.error is not None:
@@ -539,16 +573,28 @@ RAW_CALLBACK = ctypes.CFUNCTYPE(None, ctypes.py_object, ctypes.c_int64, ctypes.c
 
 
 def register_raw_callback(lmp, fix_id: str, coupling: Coupling) -> None:
-    """``lammps_set_fix_external_callback`` with :meth:`Coupling.raw_callback` (the same C
-    signature as the lammps module's wrapper, pointers passed as integers)."""
+    """``lammps_set_fix_external_callback`` with the compiled callback of :mod:`.held_callback`
+    (held forces without Python), which calls :meth:`Coupling.raw_callback` for everything
+    else (the same C signature as the lammps module's wrapper, pointers passed as integers)."""
+    from . import held_callback
+
     if lmp.c_bigint is not ctypes.c_int64:
         raise RuntimeError("this LAMMPS library does not use 64-bit bigint; cannot register the callback")
     setter = lmp.lib["lammps_set_fix_external_callback"]   # a fresh function object: own argtypes
-    setter.argtypes = [ctypes.c_void_p, ctypes.c_char_p, RAW_CALLBACK, ctypes.py_object]
+    setter.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p, ctypes.c_void_p]
     setter.restype = None
-    cfunc = RAW_CALLBACK(coupling.raw_callback)
-    lmp.callback[fix_id] = {"function": cfunc, "caller": lmp}   # keep it alive with the instance
-    setter(lmp.lmp, fix_id.encode(), cfunc, lmp)
+    compiled = held_callback.compiled_callback(lmp.c_tagint)
+
+    def fallback(caller, ntimestep, nlocal, tag_p, x_p, f_p):
+        coupling.raw_callback(lmp, ntimestep, nlocal, tag_p, x_p, f_p)
+        coupling.publish()
+
+    thunk = held_callback.FALLBACK_TYPE(fallback)
+    coupling._fallback_address = ctypes.cast(thunk, ctypes.c_void_p).value
+    coupling.publish()
+    # keep the thunk, the compiled function and the address table alive with the instance
+    lmp.callback[fix_id] = {"function": thunk, "compiled": compiled, "slots": coupling._slots, "caller": lmp}
+    setter(lmp.lmp, fix_id.encode(), compiled.address, coupling._slots.ctypes.data)
     if lmp.has_exceptions and lmp.lib.lammps_has_error(lmp.lmp):
         buf = ctypes.create_string_buffer(1000)
         lmp.lib.lammps_get_last_error_message(lmp.lmp, buf, 1000)

@@ -113,7 +113,7 @@ def test_every_quick_row_is_present(report):
     tree = table(report, "Treecode knobs (verification path)")[1]
     assert [r["value"] for r in tree] == ["-", "1.00e-02", "1.00e-04"]
     octree = table(report, "Far field of many spheres: octree cells (N ≥ 200)")[1]
-    assert [r["value"] for r in octree] == ["pair by pair", "octree cells"]
+    assert [r["value"] for r in octree] == ["pair by pair", "treecode", "FMM"]
     imp = table(report, "50-particle impact: patches per particle (error on the dynamics)")[1]
     assert [r["patches"] for r in imp] == ["72", "392"]
     rules = table(report, "BEM update interval and the adaptive rule (error on the dynamics)")[1]
@@ -188,18 +188,20 @@ def test_methods_meet_their_claims(report):
 
 
 def test_treecode_and_octree_within_their_tolerances(report):
-    """Treecode field error below each row's tolerance (direct sum: 0); octree cells within the
-    pair translations' tolerance 1e-4 of the pair-by-pair solve, same GMRES iterations."""
+    """Treecode field error below each row's tolerance (direct sum: 0); octree cells (treecode
+    and FMM) within the pair translations' tolerance 1e-4 of the pair-by-pair solve, same GMRES
+    iterations."""
     tree = table(report, "Treecode knobs (verification path)")[1]
     assert num(tree[0]["max field error"]) == 0.0
     for r in tree[1:]:
         assert 0.0 < num(r["max field error"]) < float(r["value"]), r
         assert int(r["p"]) >= 1 and 0.0 < num(r["θ"]) < 1.0
     octree = table(report, "Far field of many spheres: octree cells (N ≥ 200)")[1]
-    pair, cells = octree
+    pair, *cells = octree
     assert num(pair["max force error"]) == 0.0
-    assert num(cells["max force error"]) < 1e-4 and num(cells["U_inter error"]) < 1e-4
-    assert cells["GMRES it."] == pair["GMRES it."]
+    for c in cells:
+        assert num(c["max force error"]) < 1e-4 and num(c["U_inter error"]) < 1e-4
+        assert c["GMRES it."] == pair["GMRES it."]
 
 
 def test_dynamics_errors_order_as_claimed(report):

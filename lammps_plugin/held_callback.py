@@ -1,0 +1,155 @@
+"""The compiled ``fix external`` callback: held forces without entering Python.
+
+With the adaptive rule (``bem_adapt`` > 0, :mod:`.update_rule`) most callbacks only
+gather the positions, find the closest pair, fit each fragment's rotation, measure the
+motion m and write the last forces turned with their fragments -- a few microseconds of
+compiled work (:func:`lammps_plugin.coupling.gather_and_hold`).  Through ctypes and the
+Python callback the same callback cost ~40 us, 1.7 M times in a full impact.  Here LAMMPS
+calls a numba ``cfunc`` directly (``lammps_set_fix_external_callback`` takes any C
+function).  It reads the coupling's arrays from a table of addresses (``slots``, int64,
+passed as the callback's ``void *`` argument) and, when it holds the forces, returns.
+Anything else -- m >= bem_adapt, the first call, patch shells intersecting, LAMMPS having
+reordered its atoms, an error recorded earlier -- goes to the Python callback
+(:meth:`lammps_plugin.coupling.Coupling.raw_callback`) through a ctypes function pointer
+whose address is in the table; afterwards Python refreshes the table (:func:`publish`),
+since a solve replaces the arrays.  The decision is the Python path's own (same kernel),
+so a run holds and solves at exactly the same steps either way.
+
+Layout of ``slots`` (int64): the data addresses of ids, order, pos, pos_last, forces_last,
+inv_d2, labels, R, radii, params (float64: bem_adapt); N, holding (0/1), the number of
+callbacks held here since the last :func:`take_held`, the fallback's address.
+"""
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+from llvmlite import ir
+from numba import carray, cfunc, types
+from numba.extending import intrinsic
+
+from .coupling import gather_and_hold   # (coupling imports this module only when it registers)
+
+IDS, ORDER, POS, POS_LAST, F_LAST, INV_D2, LABELS, ROT, RADII, PARAMS, N, HOLDING, HELD, FALLBACK = range(14)
+NSLOTS = 14
+
+#: the fallback's C signature: fix external's FnPtr (void *, bigint, int, tagint *, double **, double **)
+FALLBACK_TYPE = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int, ctypes.c_void_p,
+                                 ctypes.c_void_p, ctypes.c_void_p)
+
+
+@intrinsic
+def _f64(typingctx, addr):
+    """int64 address -> float64 *"""
+    sig = types.CPointer(types.float64)(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
+    return sig, codegen
+
+
+@intrinsic
+def _i64(typingctx, addr):
+    """int64 address -> int64 *"""
+    sig = types.CPointer(types.int64)(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int64)))
+    return sig, codegen
+
+
+@intrinsic
+def _call(typingctx, addr, caller, step, nlocal, tag, x, f):
+    """Call the C function at ``addr`` with fix external's callback arguments."""
+    sig = types.void(addr, caller, step, nlocal, tag, x, f)
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.VoidType(), [context.get_value_type(t) for t in signature.args[1:]])
+        fn = builder.inttoptr(args[0], fnty.as_pointer())
+        builder.call(fn, args[1:])
+        return context.get_dummy_value()
+    return sig, codegen
+
+
+def _held(caller, ntimestep, nlocal, tag_p, x_pp, f_pp):
+    s = carray(caller, NSLOTS, np.int64)
+    n = s[N]
+    if s[HOLDING] == 1 and nlocal == n:
+        ids = carray(_i64(s[IDS]), n)
+        order = carray(_i64(s[ORDER]), n)
+        pos = carray(_f64(s[POS]), (n, 3))
+        pos_last = carray(_f64(s[POS_LAST]), (n, 3))
+        f_last = carray(_f64(s[F_LAST]), (n, 3))
+        inv_d2 = carray(_f64(s[INV_D2]), n * (n - 1) // 2)
+        labels = carray(_i64(s[LABELS]), n)
+        ncomp = 0
+        for k in range(n):
+            ncomp = max(ncomp, labels[k] + 1)
+        R = carray(_f64(s[ROT]), (ncomp, 3, 3))
+        radii = carray(_f64(s[RADII]), n)
+        eps = carray(_f64(s[PARAMS]), 1)[0]
+        x = carray(x_pp[0], (n, 3))
+        f = carray(f_pp[0], (n, 3))
+        tag = carray(tag_p, n)
+        i, j, d, gap, m = gather_and_hold(x, tag, order, ids, pos, pos_last, f_last, inv_d2, labels, R,
+                                          eps, radii, f)
+        if i != -2 and gap >= 0.0 and m < eps:
+            s[HELD] += 1
+            return
+    _call(s[FALLBACK], caller, ntimestep, nlocal, tag_p, x_pp, f_pp)
+
+
+def _make(tagint):
+    sig = types.void(types.voidptr, types.int64, types.intc, types.CPointer(tagint),
+                     types.CPointer(types.CPointer(types.float64)), types.CPointer(types.CPointer(types.float64)))
+    return cfunc(sig, cache=True)(_held)
+
+
+_CFUNCS = {}
+
+
+def compiled_callback(tagint_ctype):
+    """The cfunc for LAMMPS's tagint (ctypes.c_int64 or c_int32): its ``.address``."""
+    key = ctypes.sizeof(tagint_ctype)
+    if key not in _CFUNCS:
+        _CFUNCS[key] = _make(types.int64 if key == 8 else types.int32)
+    return _CFUNCS[key]
+
+
+def _addr(a, dtype, shape=None):
+    """Address of ``a``'s data, after checking what the cfunc will assume of it."""
+    if not (isinstance(a, np.ndarray) and a.dtype == dtype and a.flags.c_contiguous
+            and (shape is None or a.shape == shape)):
+        raise TypeError(f"held_callback: array of dtype {dtype} and shape {shape} expected, got "
+                        f"{getattr(a, 'dtype', type(a))} {getattr(a, 'shape', '')}")
+    return a.ctypes.data
+
+
+def publish(slots, *, ids, order, pos, radii, params, fallback_address, hold=None):
+    """Fill ``slots`` for the next callbacks.  ``hold``: None (every callback goes to the
+    fallback) or (pos_last, forces_last, inv_d2, labels, R) of the last solve, kept alive
+    by the caller."""
+    n = len(ids)
+    slots[IDS] = _addr(ids, np.int64, (n,))
+    slots[ORDER] = _addr(order, np.int64, (n,))
+    slots[POS] = _addr(pos, np.float64, (n, 3))
+    slots[RADII] = _addr(radii, np.float64, (n,))
+    slots[PARAMS] = _addr(params, np.float64, (1,))
+    slots[N] = n
+    slots[FALLBACK] = int(fallback_address)
+    slots[HOLDING] = 0
+    if hold is not None:
+        pos_last, forces_last, inv_d2, labels, R = hold
+        slots[POS_LAST] = _addr(pos_last, np.float64, (n, 3))
+        slots[F_LAST] = _addr(forces_last, np.float64, (n, 3))
+        slots[INV_D2] = _addr(inv_d2, np.float64, (n * (n - 1) // 2,))
+        slots[LABELS] = _addr(labels, np.int64, (n,))
+        slots[ROT] = _addr(R, np.float64, (int(labels.max()) + 1, 3, 3))
+        slots[HOLDING] = 1
+
+
+def take_held(slots) -> int:
+    """The callbacks held in compiled code since the last call (and reset the count)."""
+    k = int(slots[HELD])
+    slots[HELD] = 0
+    return k
