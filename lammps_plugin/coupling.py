@@ -147,14 +147,28 @@ def sorted_positions(x, tag, order, ids, pos, radii):
 
 
 @njit(cache=True)
-def gather_and_hold(x, tag, order, ids, pos, pos_last, forces_last, inv_d2, labels, R, eps, radii, f):
-    """A held-forces callback in one call: :func:`sorted_positions`, then (unless two patch
-    shells intersect or LAMMPS reordered its atoms: i = -2) :func:`update_rule.hold`.
-    Returns (i, j, d, gap, m)."""
-    i, j, d, gap = sorted_positions(x, tag, order, ids, pos, radii)
-    if i == -2 or gap < 0.0:
+def gather_and_hold(x, tag, order, ids, pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, R, params,
+                    radii, f):
+    """A held-forces callback in one call: :func:`gather`, then :func:`update_rule.hold_near`
+    (linear cost) or, when its bound decides nothing, the closest pair and m over all pairs
+    (:func:`closest_pair`, :func:`update_rule.relative_motion`).  Forces are written into
+    ``f`` when held (m < eps, no patch shells intersecting).  Returns (i, j, d, gap, m):
+    i = -2 if LAMMPS reordered its atoms; (i, j) the closest pair found, centre distance d
+    and surface gap [m] (gap < 0: patch shells intersect)."""
+    if not gather(x, tag, order, ids, pos):
+        return -2, -2, 0.0, 0.0, np.inf
+    status, m, i, j, gap = update_rule.hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels,
+                                                 R, params, radii, order, f)
+    if status == 0:
+        d = gap + radii[i] + radii[j] if i >= 0 else np.inf
+        return i, j, d, gap, m
+    i, j, d, gap = closest_pair(pos, radii)
+    if gap < 0.0:
         return i, j, d, gap, np.inf
-    return i, j, d, gap, update_rule.hold(pos, pos_last, forces_last, inv_d2, labels, R, eps, order, f)
+    m = update_rule.relative_motion(pos, pos_last, radii, params[1], labels, R)
+    if m < params[0]:
+        update_rule.write_held(forces_last, labels, R, order, f)
+    return i, j, d, gap, m
 
 
 @njit(cache=True)
@@ -257,15 +271,11 @@ class Coupling:
     iterations: list = field(default_factory=list)
     residuals: list = field(default_factory=list)
     last_energy: float = 0.0
-    last_forces: np.ndarray | None = None
-    last_positions: np.ndarray | None = None   # sorted by id, at the last solve [m]
-    last_fragments: np.ndarray | None = None   # fragment labels at the last solve (update_rule)
-    _rotations: np.ndarray | None = None       # their best-fit rotations at the last check
+    _hold: object = None       # update_rule.HoldState of the last solve (bem_adapt > 0)
     n_skipped: int = 0
     report_stats: bool = False
     _view_key: tuple = ()
     _views: tuple = ()
-    _pair_scales: np.ndarray | None = None     # update_rule.pair_scales at the last solve
     _fallback_address: int = 0                 # the ctypes thunk of raw_callback (held_callback)
     #: hold forces in the compiled callback (held_callback.py); False: every callback in Python
     compiled_hold = True
@@ -328,9 +338,10 @@ class Coupling:
         Returns (i, j, d, gap, m); rebuilds the id order once if LAMMPS reordered its atoms."""
         for attempt in range(2):
             if holding:
-                i, j, d, gap, m = gather_and_hold(x, tag, self._order, self.ids, self._pos, self.last_positions,
-                                                  self.last_forces, self._pair_scales, self.last_fragments,
-                                                  self._rotations, self.settings.adapt, self.patch_radii, f)
+                h = self._hold
+                i, j, d, gap, m = gather_and_hold(x, tag, self._order, self.ids, self._pos, h.pos_last,
+                                                  h.forces_last, h.pi, h.pj, h.inv_d2, h.gfar, h.labels, h.R,
+                                                  h.params, self.patch_radii, f)
             else:
                 i, j, d, gap = sorted_positions(x, tag, self._order, self.ids, self._pos, self.patch_radii)
                 m = np.inf
@@ -375,7 +386,7 @@ class Coupling:
                                    "(atoms lost, or LAMMPS on several ranks)")
             pos = self._pos
             adapt = self.settings.adapt
-            holding = adapt > 0.0 and self.last_forces is not None and nlocal > 1
+            holding = adapt > 0.0 and self._hold is not None and nlocal > 1
             i, j, d, gap, m = self._gather(ntimestep, nlocal, tag, x, f, holding)
             if gap < 0.0:
                 self._intersection(ntimestep, i, j, d)
@@ -384,7 +395,7 @@ class Coupling:
                     self.n_skipped += 1
                     return
                 if self.solver is not None:               # start GMRES from the turned solution
-                    self.solver.rotate_warm_start(self._rotations[self.last_fragments])
+                    self.solver.rotate_warm_start(self._hold.R[self._hold.labels])
             order = self._order
             forces, energy = self.compute(pos)
             if not math.isfinite(energy) or not np.all(np.isfinite(forces)):
@@ -396,11 +407,7 @@ class Coupling:
             self._set_energy(self.lmp.lmp, self._fix_id_c, energy)
             self.n_updates += 1
             if adapt > 0.0:
-                self.last_forces = np.ascontiguousarray(forces, dtype=float)
-                self.last_positions = pos.copy()
-                self._pair_scales = update_rule.pair_scales(self.last_positions, self.patch_radii, self.settings.rp)
-                self.last_fragments = update_rule.fragments(pos, self.patch_radii, self.settings.rp)
-                self._rotations = update_rule.identity_rotations(int(self.last_fragments.max()) + 1)
+                self._hold = update_rule.HoldState(pos, forces, self.patch_radii, self.settings.rp, adapt)
             # per-update stats for thermo, as internal variables the deck declares (BEM solves
             # only: a Coulomb update has no GMRES and takes microseconds)
             if self.report_stats and self.mode == "bem":
@@ -418,10 +425,6 @@ class Coupling:
         from .held_callback import NSLOTS
         return np.zeros(NSLOTS, np.int64)
 
-    @cached_property
-    def _params(self) -> np.ndarray:
-        return np.array([self.settings.adapt], float)
-
     def publish(self) -> None:
         """Refresh the compiled callback's table after Python ran (a solve replaces the arrays,
         a reorder the id order); collect the callbacks it held meanwhile."""
@@ -430,12 +433,10 @@ class Coupling:
         self.n_skipped += held_callback.take_held(self._slots)
         hold = None
         if (self.compiled_hold and self.error is None and self.settings.adapt > 0.0
-                and self.last_forces is not None and len(self.ids) > 1):
-            hold = (self.last_positions, self.last_forces, self._pair_scales, self.last_fragments,
-                    self._rotations)
+                and self._hold is not None and len(self.ids) > 1):
+            hold = self._hold
         held_callback.publish(self._slots, ids=self.ids, order=self._order, pos=self._pos,
-                              radii=self.patch_radii, params=self._params,
-                              fallback_address=self._fallback_address, hold=hold)
+                              radii=self.patch_radii, fallback_address=self._fallback_address, hold=hold)
 
     @cached_property
     def _pos(self) -> np.ndarray:

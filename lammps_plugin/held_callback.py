@@ -15,9 +15,11 @@ whose address is in the table; afterwards Python refreshes the table (:func:`pub
 since a solve replaces the arrays.  The decision is the Python path's own (same kernel),
 so a run holds and solves at exactly the same steps either way.
 
-Layout of ``slots`` (int64): the data addresses of ids, order, pos, pos_last, forces_last,
-inv_d2, labels, R, radii, params (float64: bem_adapt); N, holding (0/1), the number of
-callbacks held here since the last :func:`take_held`, the fallback's address.
+Layout of ``slots`` (int64): the data addresses of ids, order, pos, radii and of the last
+solve's :class:`lammps_plugin.update_rule.HoldState` (pos_last, forces_last, pi, pj, inv_d2,
+gfar, labels, R, params); N, the number of near pairs, the number of fragments, holding
+(0/1), the number of callbacks held here since the last :func:`take_held`, the fallback's
+address.
 """
 from __future__ import annotations
 
@@ -30,8 +32,9 @@ from numba.extending import intrinsic
 
 from .coupling import gather_and_hold   # (coupling imports this module only when it registers)
 
-IDS, ORDER, POS, POS_LAST, F_LAST, INV_D2, LABELS, ROT, RADII, PARAMS, N, HOLDING, HELD, FALLBACK = range(14)
-NSLOTS = 14
+(IDS, ORDER, POS, RADII, POS_LAST, F_LAST, PI, PJ, INV_D2, GFAR, LABELS, ROT, PARAMS,
+ N, NPAIRS, NCOMP, HOLDING, HELD, FALLBACK) = range(19)
+NSLOTS = 19
 
 #: the fallback's C signature: fix external's FnPtr (void *, bigint, int, tagint *, double **, double **)
 FALLBACK_TYPE = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int, ctypes.c_void_p,
@@ -75,25 +78,16 @@ def _held(caller, ntimestep, nlocal, tag_p, x_pp, f_pp):
     s = carray(caller, NSLOTS, np.int64)
     n = s[N]
     if s[HOLDING] == 1 and nlocal == n:
-        ids = carray(_i64(s[IDS]), n)
-        order = carray(_i64(s[ORDER]), n)
-        pos = carray(_f64(s[POS]), (n, 3))
-        pos_last = carray(_f64(s[POS_LAST]), (n, 3))
-        f_last = carray(_f64(s[F_LAST]), (n, 3))
-        inv_d2 = carray(_f64(s[INV_D2]), n * (n - 1) // 2)
-        labels = carray(_i64(s[LABELS]), n)
-        ncomp = 0
-        for k in range(n):
-            ncomp = max(ncomp, labels[k] + 1)
-        R = carray(_f64(s[ROT]), (ncomp, 3, 3))
-        radii = carray(_f64(s[RADII]), n)
-        eps = carray(_f64(s[PARAMS]), 1)[0]
-        x = carray(x_pp[0], (n, 3))
-        f = carray(f_pp[0], (n, 3))
-        tag = carray(tag_p, n)
-        i, j, d, gap, m = gather_and_hold(x, tag, order, ids, pos, pos_last, f_last, inv_d2, labels, R,
-                                          eps, radii, f)
-        if i != -2 and gap >= 0.0 and m < eps:
+        npairs = s[NPAIRS]
+        ncomp = s[NCOMP]
+        i, j, d, gap, m = gather_and_hold(
+            carray(x_pp[0], (n, 3)), carray(tag_p, n), carray(_i64(s[ORDER]), n), carray(_i64(s[IDS]), n),
+            carray(_f64(s[POS]), (n, 3)), carray(_f64(s[POS_LAST]), (n, 3)), carray(_f64(s[F_LAST]), (n, 3)),
+            carray(_i64(s[PI]), npairs), carray(_i64(s[PJ]), npairs), carray(_f64(s[INV_D2]), npairs),
+            carray(_f64(s[GFAR]), (ncomp, ncomp)), carray(_i64(s[LABELS]), n),
+            carray(_f64(s[ROT]), (ncomp, 3, 3)), carray(_f64(s[PARAMS]), 3), carray(_f64(s[RADII]), n),
+            carray(f_pp[0], (n, 3)))
+        if i != -2 and gap >= 0.0 and m < carray(_f64(s[PARAMS]), 3)[0]:
             s[HELD] += 1
             return
     _call(s[FALLBACK], caller, ntimestep, nlocal, tag_p, x_pp, f_pp)
@@ -125,26 +119,31 @@ def _addr(a, dtype, shape=None):
     return a.ctypes.data
 
 
-def publish(slots, *, ids, order, pos, radii, params, fallback_address, hold=None):
+def publish(slots, *, ids, order, pos, radii, fallback_address, hold=None):
     """Fill ``slots`` for the next callbacks.  ``hold``: None (every callback goes to the
-    fallback) or (pos_last, forces_last, inv_d2, labels, R) of the last solve, kept alive
+    fallback) or the last solve's :class:`lammps_plugin.update_rule.HoldState`, kept alive
     by the caller."""
     n = len(ids)
     slots[IDS] = _addr(ids, np.int64, (n,))
     slots[ORDER] = _addr(order, np.int64, (n,))
     slots[POS] = _addr(pos, np.float64, (n, 3))
     slots[RADII] = _addr(radii, np.float64, (n,))
-    slots[PARAMS] = _addr(params, np.float64, (1,))
     slots[N] = n
     slots[FALLBACK] = int(fallback_address)
     slots[HOLDING] = 0
     if hold is not None:
-        pos_last, forces_last, inv_d2, labels, R = hold
-        slots[POS_LAST] = _addr(pos_last, np.float64, (n, 3))
-        slots[F_LAST] = _addr(forces_last, np.float64, (n, 3))
-        slots[INV_D2] = _addr(inv_d2, np.float64, (n * (n - 1) // 2,))
-        slots[LABELS] = _addr(labels, np.int64, (n,))
-        slots[ROT] = _addr(R, np.float64, (int(labels.max()) + 1, 3, 3))
+        npairs, ncomp = len(hold.pi), hold.R.shape[0]
+        slots[POS_LAST] = _addr(hold.pos_last, np.float64, (n, 3))
+        slots[F_LAST] = _addr(hold.forces_last, np.float64, (n, 3))
+        slots[PI] = _addr(hold.pi, np.int64, (npairs,))
+        slots[PJ] = _addr(hold.pj, np.int64, (npairs,))
+        slots[INV_D2] = _addr(hold.inv_d2, np.float64, (npairs,))
+        slots[GFAR] = _addr(hold.gfar, np.float64, (ncomp, ncomp))
+        slots[LABELS] = _addr(hold.labels, np.int64, (n,))
+        slots[ROT] = _addr(hold.R, np.float64, (ncomp, 3, 3))
+        slots[PARAMS] = _addr(hold.params, np.float64, (3,))
+        slots[NPAIRS] = npairs
+        slots[NCOMP] = ncomp
         slots[HOLDING] = 1
 
 

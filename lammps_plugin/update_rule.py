@@ -20,6 +20,19 @@ dt_E = bem_every dt_C).  Nothing is re-solved in free flight, in a resting
 agglomerate, while fragments spin, or while they drift apart slowly.  The fragment
 split only chooses which rotation is removed; deformation inside a fragment and
 motion between fragments always count.
+
+Cost per callback, linear in N (:class:`HoldState`, :func:`hold_near`): m is computed
+exactly for the *near* pairs (surface gap < LINK_GAP r_p at the last solve, the pairs
+that also define the fragments) and bounded for all others.  With w_i = x_i - R_c x_i^last
+and d_i = x_i - x_i^last, a far pair in one fragment has |r_ij - R_c r_ij^last| =
+|w_i - w_j| <= 2 max_(k in c) |w_k - mean_c w| over a denominator >= (LINK_GAP + 1) r_p,
+and a pair across fragments c, c' has |d_i - d_j| <= |mean_c d - mean_c' d| + max_c |d_k -
+mean_c d| + max_c' |...| over a denominator >= g_cc' + r_p, g_cc' a lower bound of their
+gap at the last solve (>= LINK_GAP r_p; from the fragments' centroids and extents when
+they are far apart).  When that bound is below EPS the decision is the all-pairs one
+(m < EPS exactly when the near pairs' m is), and no far pair can have come into contact
+(EPS <= 0.1 < LINK_GAP / (LINK_GAP + 1)); otherwise the callback measures all pairs, as
+before, without storing anything per pair.
 """
 from __future__ import annotations
 
@@ -194,40 +207,12 @@ def rigid_rotations(pos, pos_last, labels, ncomp):
 
 
 @njit(cache=True)
-def pair_scales(pos_last, radii, rp):
-    """1/denom^2 of every pair i < j (row-major), denom = |x_i - x_j| - r_i - r_j + rp at the
-    last solve (at least 1e-3 rp): the normalisation of m, fixed between solves [1/m^2]."""
-    n = pos_last.shape[0]
-    out = np.empty(n * (n - 1) // 2)
-    k = 0
-    for i in range(n):
-        for j in range(i + 1, n):
-            a0 = pos_last[i, 0] - pos_last[j, 0]
-            a1 = pos_last[i, 1] - pos_last[j, 1]
-            a2 = pos_last[i, 2] - pos_last[j, 2]
-            denom = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) - radii[i] - radii[j] + rp
-            if denom < 1e-3 * rp:
-                denom = 1e-3 * rp
-            out[k] = 1.0 / (denom * denom)
-            k += 1
-    return out
-
-
-@njit(cache=True)
 def relative_motion(pos, pos_last, radii, rp, labels, R):
-    """m of the module docstring; pos, pos_last (N, 3) [m], radii (N,) [m], rp [m],
-    labels (N,) fragment of each sphere at the last solve, R (ncomp, 3, 3) their rotations."""
-    return motion(pos, pos_last, pair_scales(pos_last, radii, rp), labels, R)
-
-
-@njit(cache=True)
-def motion(pos, pos_last, inv_d2, labels, R):
-    """m with the pair normalisation ``inv_d2`` of :func:`pair_scales` (computed once per
-    solve): max over pairs of |x_i - x_j - R_c (x_i^last - x_j^last)| / denom_ij, R_c the
-    fragment's rotation for pairs in one fragment, the identity otherwise."""
+    """m of the module docstring over every pair; pos, pos_last (N, 3) [m], radii (N,) [m], rp [m],
+    labels (N,) fragment of each sphere at the last solve, R (ncomp, 3, 3) their rotations.
+    Denominators |x_i^last - x_j^last| - r_i - r_j + rp (at least 1e-3 rp) computed on the fly."""
     n = pos.shape[0]
     worst2 = 0.0
-    k = 0
     for i in range(n):
         ci = labels[i]
         for j in range(i + 1, n):
@@ -243,28 +228,136 @@ def motion(pos, pos_last, inv_d2, labels, R):
             b0 = pos[i, 0] - pos[j, 0] - r0
             b1 = pos[i, 1] - pos[j, 1] - r1
             b2 = pos[i, 2] - pos[j, 2] - r2
-            m2 = (b0 * b0 + b1 * b1 + b2 * b2) * inv_d2[k]
-            k += 1
+            denom = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2) - radii[i] - radii[j] + rp
+            if denom < 1e-3 * rp:
+                denom = 1e-3 * rp
+            m2 = (b0 * b0 + b1 * b1 + b2 * b2) / (denom * denom)
             if m2 > worst2:
                 worst2 = m2
-    return np.sqrt(worst2)
+    return math.sqrt(worst2)
 
 
 @njit(cache=True)
-def hold(pos, pos_last, forces_last, inv_d2, labels, R, eps, order, f_out):
-    """One callback of the rule: fit the fragments' rotations into R (ncomp, 3, 3), measure
-    m (:func:`motion`), and if m < eps write the held forces R_c(i) F_i^last [N] into
-    f_out[order[i]] (LAMMPS's atom order).  Returns m."""
+def write_held(forces_last, labels, R, order, f_out):
+    """f_out[order[i]] = R_c(i) F_i^last [N]: the last forces turned with their fragments."""
+    for i in range(forces_last.shape[0]):
+        c = labels[i]
+        o = order[i]
+        for a in range(3):
+            f_out[o, a] = (R[c, a, 0] * forces_last[i, 0] + R[c, a, 1] * forces_last[i, 1]
+                           + R[c, a, 2] * forces_last[i, 2])
+
+
+class HoldState:
+    """What the linear-cost rule keeps from a solve: the positions [m], forces [N], fragment
+    labels, the near pairs (pi < pj) with 1/denom^2 [1/m^2], the fragments' far-gap bounds
+    gfar (ncomp, ncomp) [m], their rotations R (ncomp, 3, 3), and params = (eps, r_p [m],
+    LINK_GAP r_p [m]) -- contiguous arrays, as the compiled callback reads them."""
+
+    def __init__(self, pos_last, forces_last, radii, rp, eps):
+        from scipy.spatial import cKDTree
+
+        self.pos_last = np.array(pos_last, float, order="C")          # copies: the callers
+        self.forces_last = np.array(forces_last, float, order="C")    # refill their buffers
+        radii = np.ascontiguousarray(radii, float)
+        n = len(self.pos_last)
+        G = LINK_GAP * rp
+        pairs = (cKDTree(self.pos_last).query_pairs(2.0 * float(np.max(radii)) + G, output_type="ndarray")
+                 if n > 1 else np.zeros((0, 2), np.int64))
+        if len(pairs):
+            d = np.linalg.norm(self.pos_last[pairs[:, 0]] - self.pos_last[pairs[:, 1]], axis=1)
+            gap = d - radii[pairs[:, 0]] - radii[pairs[:, 1]]
+            keep = gap < G
+            pairs, gap = pairs[keep], gap[keep]
+        else:
+            gap = np.zeros(0)
+        pairs = np.sort(pairs, axis=1)
+        self.pi = np.ascontiguousarray(pairs[:, 0], np.int64)
+        self.pj = np.ascontiguousarray(pairs[:, 1], np.int64)
+        denom = np.maximum(gap + rp, 1e-3 * rp)
+        self.inv_d2 = np.ascontiguousarray(1.0 / denom ** 2)
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        g = coo_matrix((np.ones(len(pairs)), (self.pi, self.pj)), shape=(n, n))
+        self.labels = np.ascontiguousarray(connected_components(g, directed=False)[1], np.int64)
+        ncomp = int(self.labels.max()) + 1 if n else 1
+        self.R = identity_rotations(ncomp)
+        z = np.zeros((ncomp, 3))
+        np.add.at(z, self.labels, self.pos_last)
+        z /= np.bincount(self.labels, minlength=ncomp)[:, None]
+        ext = np.zeros(ncomp)
+        np.maximum.at(ext, self.labels, np.linalg.norm(self.pos_last - z[self.labels], axis=1))
+        cz = np.linalg.norm(z[:, None, :] - z[None, :, :], axis=2)
+        self.gfar = np.ascontiguousarray(np.maximum(G, cz - ext[:, None] - ext[None, :] - 2.0 * float(np.max(radii))))
+        self.params = np.array([float(eps), float(rp), G])
+
+
+@njit(cache=True)
+def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, R, params, radii, order, f_out):
+    """One callback of the rule at linear cost (module docstring): fit the fragments' rotations
+    into R, then (status, m, i, j, gap): status 1 = the far pairs' bound decides nothing (the
+    caller measures all pairs); else m over the near pairs and their smallest surface gap
+    ``gap`` [m] of the pair (i, j) (i = -1: no near pairs), and if m < eps and gap >= 0 the held
+    forces R_c(i) F_i^last [N] written into f_out[order[i]]."""
+    eps, rp, G = params[0], params[1], params[2]
+    n = pos.shape[0]
+    ncomp = R.shape[0]
     fit_rotations(pos, pos_last, labels, R)
-    m = motion(pos, pos_last, inv_d2, labels, R)
-    if m < eps:
-        for i in range(pos.shape[0]):
-            c = labels[i]
-            o = order[i]
-            for a in range(3):
-                f_out[o, a] = (R[c, a, 0] * forces_last[i, 0] + R[c, a, 1] * forces_last[i, 1]
-                               + R[c, a, 2] * forces_last[i, 2])
-    return m
+    cnt = np.zeros(ncomp)
+    wb = np.zeros((ncomp, 3))
+    db = np.zeros((ncomp, 3))
+    w = np.empty((n, 3))
+    for k in range(n):
+        c = labels[k]
+        cnt[c] += 1.0
+        for a in range(3):
+            w[k, a] = pos[k, a] - (R[c, a, 0] * pos_last[k, 0] + R[c, a, 1] * pos_last[k, 1]
+                                   + R[c, a, 2] * pos_last[k, 2])
+            wb[c, a] += w[k, a]
+            db[c, a] += pos[k, a] - pos_last[k, a]
+    for c in range(ncomp):
+        for a in range(3):
+            wb[c, a] /= cnt[c]
+            db[c, a] /= cnt[c]
+    W2 = np.zeros(ncomp)
+    D2 = np.zeros(ncomp)
+    for k in range(n):
+        c = labels[k]
+        sw = 0.0
+        sd = 0.0
+        for a in range(3):
+            sw += (w[k, a] - wb[c, a]) ** 2
+            sd += (pos[k, a] - pos_last[k, a] - db[c, a]) ** 2
+        W2[c] = max(W2[c], sw)
+        D2[c] = max(D2[c], sd)
+    bound = 0.0
+    for c in range(ncomp):
+        bound = max(bound, 2.0 * math.sqrt(W2[c]) / (G + rp))
+        for c2 in range(c + 1, ncomp):
+            dd = math.sqrt((db[c, 0] - db[c2, 0]) ** 2 + (db[c, 1] - db[c2, 1]) ** 2 + (db[c, 2] - db[c2, 2]) ** 2)
+            bound = max(bound, (dd + math.sqrt(D2[c]) + math.sqrt(D2[c2])) / (gfar[c, c2] + rp))
+    if bound >= eps:
+        return 1, np.inf, -1, -1, np.inf
+    worst2 = 0.0
+    bi = bj = -1
+    gap = np.inf
+    for t in range(pi.shape[0]):
+        i = pi[t]
+        j = pj[t]
+        b2 = 0.0
+        for a in range(3):
+            b = w[i, a] - w[j, a]
+            b2 += b * b
+        if b2 * inv_d2[t] > worst2:
+            worst2 = b2 * inv_d2[t]
+        g = math.sqrt((pos[i, 0] - pos[j, 0]) ** 2 + (pos[i, 1] - pos[j, 1]) ** 2
+                      + (pos[i, 2] - pos[j, 2]) ** 2) - radii[i] - radii[j]
+        if g < gap:
+            gap, bi, bj = g, i, j
+    m = math.sqrt(worst2)
+    if m < eps and gap >= 0.0:
+        write_held(forces_last, labels, R, order, f_out)
+    return 0, m, bi, bj, gap
 
 
 def identity_rotations(ncomp: int) -> np.ndarray:
@@ -275,15 +368,25 @@ def identity_rotations(ncomp: int) -> np.ndarray:
 
 
 def held_forces(pos, pos_last, forces_last, radii, rp, labels, eps):
-    """The last forces rotated with their fragments, or None when the BEM must be re-solved.
+    """The last forces rotated with their fragments, or None when the BEM must be re-solved
+    (the callback's rule: :func:`hold_near`, all pairs when its bound decides nothing).
 
-    Always None for eps <= 0, no previous solve, or fewer than two spheres."""
+    Always None for eps <= 0, no previous solve, or fewer than two spheres.  ``labels`` must
+    be the fragments of ``pos_last`` (:func:`fragments`)."""
     if eps <= 0.0 or pos_last is None or len(pos) < 2:
         return None
+    st = HoldState(pos_last, forces_last, radii, rp, eps)
+    if not np.array_equal(st.labels, np.asarray(labels)):
+        raise ValueError("labels must be fragments(pos_last, radii, rp)")
+    pos = np.ascontiguousarray(pos, float)
+    radii = np.ascontiguousarray(radii, float)
     out = np.empty((len(pos), 3))
-    pos_last = np.ascontiguousarray(pos_last, float)
-    inv_d2 = pair_scales(pos_last, np.ascontiguousarray(radii, float), float(rp))
-    m = hold(np.ascontiguousarray(pos, float), pos_last, np.ascontiguousarray(forces_last, float), inv_d2,
-             np.ascontiguousarray(labels, np.int64), identity_rotations(int(labels.max()) + 1), float(eps),
-             np.arange(len(pos)), out)
-    return out if m < eps else None
+    order = np.arange(len(pos))
+    status, m, _, _, _ = hold_near(pos, st.pos_last, st.forces_last, st.pi, st.pj, st.inv_d2, st.gfar,
+                                   st.labels, st.R, st.params, radii, order, out)
+    if status == 1:
+        m = relative_motion(pos, st.pos_last, radii, float(rp), st.labels, st.R)
+    if not m < eps:
+        return None
+    write_held(st.forces_last, st.labels, st.R, order, out)
+    return out

@@ -155,3 +155,53 @@ def test_rotation_fit_is_kabsch_and_a_dimer_never_spins():
         K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
         worst = max(worst, np.abs(R[0] - (np.eye(3) + K + K @ K / (1 + u0 @ u))).max())
     assert worst <= 1e-5 and np.abs(R[1] - np.eye(3)).max() == 0.0
+
+
+def test_linear_cost_rule_decides_as_all_pairs():
+    """The callback's linear-cost rule (update_rule.hold_near: near pairs exact, the others
+    bounded) against m over every pair, on the 50-sphere agglomerate cut into three or more fragments
+    that turn (1e-7..1e-2 rad), drift (1e-7..1e-2 r_p) and deform (1e-8..3e-3 r_p): whenever the bound decides (status
+    0), the near pairs' m is below eps exactly when all pairs' m is, the far pairs' m is below
+    eps, and small rigid motions are decided by the bound alone."""
+    from lammps_plugin.agglomerate import read_data
+    from lammps_plugin.update_rule import HoldState, hold_near
+
+    x0 = read_data(INPUTS_DIR / "agglomerates" / "agglomerate_seed1.data").positions.copy()
+    x0[x0[:, 0] > 1.5 * RP] += [6 * RP, 0, 0]                      # three fragments
+    x0[x0[:, 0] < -2.0 * RP] += [-5 * RP, 2 * RP, 0]
+    r = np.full(len(x0), RP)
+    rng = np.random.default_rng(5)
+    eps = 3e-3
+    decided = undecided = held = 0
+    for trial in range(300):
+        st = HoldState(x0, rng.standard_normal(x0.shape), r, RP, eps)
+        assert st.labels.max() >= 2
+        x = x0.copy()
+        for c in range(st.labels.max() + 1):
+            sel = st.labels == c
+            R = _rot(rng.standard_normal(3), 10 ** rng.uniform(-7, -2))
+            z = x0[sel].mean(0)
+            x[sel] = (x0[sel] - z) @ R.T + z + rng.standard_normal(3) * RP * 10 ** rng.uniform(-7, -2)
+        x += rng.standard_normal(x.shape) * RP * 10 ** rng.uniform(-8, -2.5)
+        out = np.zeros_like(x)
+        status, m_near, *_ = hold_near(x, st.pos_last, st.forces_last, st.pi, st.pj, st.inv_d2, st.gfar,
+                                       st.labels, st.R, st.params, r, np.arange(len(x)), out)
+        m_all = relative_motion(x, x0, r, RP, st.labels, st.R)
+        if status == 0:
+            decided += 1
+            assert m_near <= m_all + 1e-12                    # (round-off of x ~ 1e-5 m)
+            assert (m_near < eps) == (m_all < eps), (m_near, m_all)
+            near = np.zeros((len(x), len(x)), bool)
+            near[st.pi, st.pj] = True
+            far = ~near & np.triu(np.ones_like(near), 1)
+            i, j = np.nonzero(far)
+            same = st.labels[i] == st.labels[j]
+            Rr = st.R[st.labels[i]]
+            a = x0[i] - x0[j]
+            b = x[i] - x[j] - np.where(same[:, None], np.einsum("kab,kb->ka", Rr, a), a)
+            den = np.maximum(np.linalg.norm(a, axis=1) - 2 * RP + RP, 1e-3 * RP)
+            assert np.max(np.linalg.norm(b, axis=1) / den) < eps
+            held += m_all < eps
+        else:
+            undecided += 1
+    assert decided > 50 and undecided > 50 and held > 20
