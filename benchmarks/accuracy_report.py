@@ -249,7 +249,7 @@ def octree_rows(quick):
     for n in ((200,) if quick else (200, 1000)):
         x, q = B.system(n)
         res = {}
-        for label, tree_min, far in (("pair by pair", 10 ** 9, "fmm"), ("treecode", 2, "tree"),
+        for label, tree_min, far in (("pair by pair", 10 ** 9, "tree"), ("treecode", 2, "tree"),
                                      ("FMM", 2, "fmm")):
             S = bem.Solver(np.full(n, RP), q, 10.0, far_field=far)
             S.tree_min = tree_min
@@ -263,7 +263,7 @@ def octree_rows(quick):
             rows.append(dict(workload=f"{n}-particle agglomerate, κp=10, cold solve", knob="far field", value=label,
                              force_err=float(np.abs(r.forces - ref.forces).max() / np.abs(ref.forces).max()),
                              u_err=abs(r.interaction_energy - ref.interaction_energy) / abs(ref.interaction_energy),
-                             time_s=t, iterations=r.iterations, default=label == "FMM"))
+                             time_s=t, iterations=r.iterations, default=label == "treecode"))
     return rows
 
 
@@ -399,8 +399,9 @@ def build(out: Path, quick: bool, tables: dict | None = None) -> str:
                                 ("p", "order"), ("max field error", "force_err"), ("time [s]", "time_s")]),
           "## Far field of many spheres: octree cells (N ≥ 200)", "",
           "From 200 spheres on the solver takes far spheres through the cell multipoles of an octree "
-          "(lammps_plugin/bem/spheretree.py). Treecode: a cell enters a sphere's local expansion whole when "
-          "(R_cell + a_i)/distance ≤ θ = min(0.7, tol^(1/(L+1))); FMM (lammps_plugin/bem/fmm.py, the default): "
+          "(lammps_plugin/bem/spheretree.py). Treecode (the default below 4,000 spheres): a cell enters a sphere's "
+          "local expansion whole when (R_cell + a_i)/distance ≤ θ = min(0.7, tol^(1/(L+1))); FMM "
+          "(lammps_plugin/bem/fmm.py, the default from 4,000 spheres on): "
           "two cells exchange expansions (M2L, then exact L2L down to the spheres) when "
           "(R_A + R_B)/distance ≤ θ; either way the truncation is bounded by the pair translations' tolerance. "
           "Errors: against the same solve pair by pair. Cost against N: `python3 benchmarks/bench_bem_scale.py` "

@@ -88,7 +88,7 @@ def test_fmm_monopoles_equal_the_addition_theorem(ball):
     """The right-hand side's monopole field (sources of degree 0 through the same FMM) against
     translate.monopole_local's all-pairs addition theorem, tolerance 1e-6."""
     c, q = ball
-    S = Solver(np.full(len(c), RP), q, 10.0)
+    S = Solver(np.full(len(c), RP), q, 10.0, far_field="fmm")
     tree = spheretree.build_tree(c, S.radii)
     S._lists = {}
     Bf = S._local_monopoles(c, L + 1, 1e-6, tree)
@@ -115,5 +115,5 @@ def test_solver_fmm_tree_and_pairs_agree(ball):
 
 
 def test_far_field_name_is_checked():
-    with pytest.raises(ValueError, match="far_field must be 'fmm' or 'tree'"):
+    with pytest.raises(ValueError, match="far_field must be 'auto', 'fmm' or 'tree'"):
         Solver([RP, RP], [0.0, 0.0], 10.0, far_field="octree")

@@ -77,6 +77,10 @@ RESOLUTION_LIMIT = 2.79  # L sqrt(gap/r) below which the estimate exceeds 1e-2
 
 #: smallest N for which the far field goes through the octree of spheretree.py
 TREE_MIN_N = 200
+#: smallest N for which far_field="auto" takes the FMM (bem/fmm.py) instead of the treecode:
+#: warm updates of packed balls, side by side on 2 cores, FMM/treecode 0.94 (300), 1.16 (1,000),
+#: 1.15 (2,000), 1.00 (4,000), 0.77 (10,000) -- benchmarks/bench_bem_scale.py
+FMM_MIN_N = 4000
 
 
 def resolution_gap(L: int) -> float:
@@ -221,12 +225,13 @@ class Solver:
     work per call dwarfs the parallel start-up).  From ``tree_min`` (= ``TREE_MIN_N``,
     200) spheres on, far spheres enter through the cell multipoles of an octree
     (:mod:`.spheretree`, same truncation tolerance), by the fast multipole method of
-    :mod:`.fmm` (``far_field="fmm"``, default) or as a treecode (``"tree"``).  :meth:`rotate_warm_start` turns the
+    :mod:`.fmm` (``far_field="fmm"``) or as a treecode (``"tree"``); ``"auto"`` (default):
+    the treecode below ``FMM_MIN_N`` spheres, the FMM from there on.  :meth:`rotate_warm_start` turns the
     stored solution with the spheres (the coupling does it for fragments that spun).
     """
 
     def __init__(self, radii, charges, kappa_p, kappa_0=1.0, *, n_patches=392, tol=1e-4,
-                 maxiter=600, on_fail="warn", parallel=None, far_field="fmm"):
+                 maxiter=600, on_fail="warn", parallel=None, far_field="auto"):
         self.radii, self.charges, self.kappa_p, self.kappa_0, self.tol = _validate_static(
             radii, charges, kappa_p, kappa_0, tol)
         self.L = degree_from_n_patches(n_patches)
@@ -254,9 +259,10 @@ class Solver:
         # far spheres through cell multipoles (spheretree.py) from this many spheres on:
         # at N = 1000 that is 1.4x faster per evaluation, at N = 50 there is nothing to group
         self.tree_min = TREE_MIN_N
-        if far_field not in ("fmm", "tree"):
-            raise ValueError(f"far_field must be 'fmm' or 'tree', got {far_field!r}")
-        #: far field from tree_min on: "fmm" (cell-to-cell, :mod:`.fmm`) or "tree" (cell-to-sphere)
+        if far_field not in ("auto", "fmm", "tree"):
+            raise ValueError(f"far_field must be 'auto', 'fmm' or 'tree', got {far_field!r}")
+        #: far field from tree_min on: "fmm" (cell-to-cell, :mod:`.fmm`), "tree" (cell-to-sphere)
+        #: or "auto" (the treecode below FMM_MIN_N spheres, the FMM from there on)
         self.far_field = far_field
 
     def rotate_warm_start(self, rotations) -> None:
@@ -305,7 +311,7 @@ class Solver:
         FMM of :mod:`.fmm`, or by the treecode when ``far_field == "tree"``)."""
         B = np.empty((self.N, (Q + 1) ** 2))
         C = np.ascontiguousarray(C, float)
-        if tree is not None and self.far_field == "tree":
+        if tree is not None and self._far() == "tree":
             t = tree
             spheretree.m2l_local_tree(
                 centers, self.radii, C, self.L, Q, float(np.log(tol_f)),
@@ -320,6 +326,12 @@ class Solver:
              float(np.log(tol_f)), *translate.sparse_tables(self.L), B)
         return B
 
+    def _far(self):
+        """The far-field path this solver takes from tree_min on: "fmm" or "tree"."""
+        if self.far_field == "auto":
+            return "fmm" if self.N >= FMM_MIN_N else "tree"
+        return self.far_field
+
     def _fmm_lists(self, tree, tol_f):
         """The FMM's interaction lists for this geometry, one per quarter decade of tolerance."""
         key = fmm.list_tolerance(tol_f)
@@ -329,7 +341,7 @@ class Solver:
 
     def _local_monopoles(self, centers, Q, tol_f, tree=None):
         B = np.empty((self.N, (Q + 1) ** 2))
-        if tree is not None and self.far_field == "fmm":
+        if tree is not None and self._far() == "fmm":
             C = np.zeros((self.N, self.grid.ncoef))
             C[:, 0] = self.c00
             return fmm.m2l_local_fmm(centers, self.radii, C, self.L, Q, tol_f, tree,
