@@ -420,6 +420,11 @@ class Coupling:
             self.bem_time_s += time.perf_counter() - t0
 
     @cached_property
+    def _clock(self):
+        from .held_callback import TickClock
+        return TickClock()
+
+    @cached_property
     def _slots(self) -> np.ndarray:
         """The compiled callback's address table (:mod:`.held_callback`)."""
         from .held_callback import NSLOTS
@@ -430,7 +435,9 @@ class Coupling:
         a reorder the id order); collect the callbacks it held meanwhile."""
         from . import held_callback
 
-        self.n_skipped += held_callback.take_held(self._slots)
+        k, sec = held_callback.take_held(self._slots, self._clock)
+        self.n_skipped += k
+        self.bem_time_s += sec
         hold = None
         if (self.compiled_hold and self.error is None and self.settings.adapt > 0.0
                 and self._hold is not None and len(self.ids) > 1):

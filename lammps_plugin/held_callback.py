@@ -24,17 +24,24 @@ address.
 from __future__ import annotations
 
 import ctypes
+import platform
+import time
 
 import numpy as np
 from llvmlite import ir
-from numba import carray, cfunc, types
+from numba import carray, cfunc, njit, types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 from .coupling import gather_and_hold   # (coupling imports this module only when it registers)
 
 (IDS, ORDER, POS, RADII, POS_LAST, F_LAST, PI, PJ, INV_D2, GFAR, LABELS, ROT, PARAMS,
- N, NPAIRS, NCOMP, HOLDING, HELD, FALLBACK) = range(19)
-NSLOTS = 19
+ N, NPAIRS, NCOMP, HOLDING, HELD, FALLBACK, TICKS) = range(20)
+NSLOTS = 20
+
+#: the time-stamp counter read by the callback (x86: rdtsc, constant rate on current CPUs);
+#: elsewhere LLVM's cycle counter may trap in user space, so the callback is not timed there
+TIMED = platform.machine().lower() in ("x86_64", "amd64")
 
 #: the fallback's C signature: fix external's FnPtr (void *, bigint, int, tagint *, double **, double **)
 FALLBACK_TYPE = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int, ctypes.c_void_p,
@@ -74,8 +81,26 @@ def _call(typingctx, addr, caller, step, nlocal, tag, x, f):
     return sig, codegen
 
 
+@intrinsic
+def _ticks(typingctx):
+    """The time-stamp counter (llvm.readcyclecounter)."""
+    sig = types.int64()
+
+    def codegen(context, builder, signature, args):
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.IntType(64), []),
+                                            "llvm.readcyclecounter")
+        return builder.call(fn, [])
+    return sig, codegen
+
+
+@njit(cache=True)
+def _ticks_now():
+    return _ticks() if TIMED else 0
+
+
 def _held(caller, ntimestep, nlocal, tag_p, x_pp, f_pp):
     s = carray(caller, NSLOTS, np.int64)
+    t0 = _ticks() if TIMED else 0
     n = s[N]
     if s[HOLDING] == 1 and nlocal == n:
         npairs = s[NPAIRS]
@@ -89,6 +114,8 @@ def _held(caller, ntimestep, nlocal, tag_p, x_pp, f_pp):
             carray(f_pp[0], (n, 3)))
         if i != -2 and gap >= 0.0 and m < carray(_f64(s[PARAMS]), 3)[0]:
             s[HELD] += 1
+            if TIMED:
+                s[TICKS] += _ticks() - t0
             return
     _call(s[FALLBACK], caller, ntimestep, nlocal, tag_p, x_pp, f_pp)
 
@@ -147,8 +174,25 @@ def publish(slots, *, ids, order, pos, radii, fallback_address, hold=None):
         slots[HOLDING] = 1
 
 
-def take_held(slots) -> int:
-    """The callbacks held in compiled code since the last call (and reset the count)."""
-    k = int(slots[HELD])
+class TickClock:
+    """Seconds per time-stamp tick, from the counter against time.perf_counter between the
+    first and the latest :meth:`rate` calls (0 where the callback is not timed)."""
+
+    def __init__(self):
+        self.t0, self.k0 = time.perf_counter(), int(_ticks_now())
+
+    def rate(self) -> float:
+        dt, dk = time.perf_counter() - self.t0, int(_ticks_now()) - self.k0
+        return dt / dk if TIMED and dk > 0 and dt > 0.01 else 0.0
+
+
+def take_held(slots, clock: TickClock | None = None) -> tuple[int, float]:
+    """(callbacks held in compiled code, their time [s]) since the last call; resets both.
+    The time needs ``clock`` (0.0 without one, where untimed, or before 10 ms have passed)."""
+    k, ticks = int(slots[HELD]), int(slots[TICKS])
     slots[HELD] = 0
-    return k
+    rate = clock.rate() if clock is not None else 0.0
+    if ticks and not rate:
+        return k, 0.0          # the ticks wait for a later call, when the rate is known
+    slots[TICKS] = 0
+    return k, ticks * rate
