@@ -279,6 +279,8 @@ class Coupling:
     _fallback_address: int = 0                 # the ctypes thunk of raw_callback (held_callback)
     #: hold forces in the compiled callback (held_callback.py); False: every callback in Python
     compiled_hold = True
+    #: the MPI world on P > 1 ranks (every callback through Python, rank 0 solves), else None
+    ranks = None
 
     def _intersection(self, ntimestep, i, j, d):
         a = self.patch_radii
@@ -365,12 +367,47 @@ class Coupling:
                            np.ctypeslib.as_array((ctypes.c_double * (3 * nlocal)).from_address(fa)).reshape(nlocal, 3))
             self._view_key = key
         tag, x, f = self._views
-        if self.error is not None:
+        if self.ranks is not None:
+            self._mpi_call(caller, ntimestep, nlocal, tag, x, f)
+        elif self.error is not None:
             f[:] = 0.0
         elif self.mode == "coulomb" and self.settings.adapt == 0.0:
             self._coulomb_call(ntimestep, nlocal, tag, x, f)
         else:
             self(caller, ntimestep, nlocal, tag, x, f)
+
+    def _mpi_call(self, caller, ntimestep, nlocal, tag, x, f):
+        """P > 1 ranks: gather every atom's id and position (rank order), let rank 0 run the
+        serial callback on all of them, broadcast its forces, energy and error, and add each
+        rank's own rows.  Every rank sets the energy and, on an error, ``bem_error`` (so that
+        fix halt stops all of them at this step)."""
+        comm = self.ranks.comm
+        counts = np.empty(self.ranks.size, np.int64)
+        comm.Allgather(np.array([nlocal], np.int64), counts)
+        n = int(counts.sum())
+        tag_all = np.empty(n, np.int64)
+        x_all = np.empty((n, 3))
+        comm.Allgatherv(np.ascontiguousarray(tag[:nlocal], dtype=np.int64), [tag_all, counts])
+        comm.Allgatherv(np.ascontiguousarray(x[:nlocal], dtype=float), [x_all, 3 * counts])
+        f_all = np.zeros((n, 3))
+        meta = np.zeros(3)                      # energy [J], error flag, solves so far
+        if self.ranks.root:
+            if self.error is None:
+                self(caller, ntimestep, n, tag_all, x_all, f_all)
+            meta[:] = self.last_energy, float(self.error is not None), self.n_updates
+        comm.Bcast(f_all, root=0)
+        comm.Bcast(meta, root=0)
+        off = int(counts[:self.ranks.rank].sum())
+        f[:nlocal] = f_all[off:off + nlocal]
+        self.last_energy, self.n_updates = float(meta[0]), int(meta[2])
+        if meta[1]:
+            self.error = comm.bcast(self.error, root=0)
+            try:
+                self.lmp.set_internal_variable("bem_error", 1.0)
+            except Exception:
+                pass
+        elif not self.ranks.root:
+            self._set_energy(self.lmp.lmp, self._fix_id_c, self.last_energy)
 
     def __call__(self, caller, ntimestep, nlocal, tag, x, f):
         # Runs every bem_every steps (1.7 M times in a full impact): one numba call gathers
@@ -439,8 +476,8 @@ class Coupling:
         self.n_skipped += k
         self.bem_time_s += sec
         hold = None
-        if (self.compiled_hold and self.error is None and self.settings.adapt > 0.0
-                and self._hold is not None and len(self.ids) > 1):
+        if (self.compiled_hold and self.ranks is None and self.error is None
+                and self.settings.adapt > 0.0 and self._hold is not None and len(self.ids) > 1):
             hold = self._hold
         held_callback.publish(self._slots, ids=self.ids, order=self._order, pos=self._pos,
                               radii=self.patch_radii, fallback_address=self._fallback_address, hold=hold)
@@ -541,31 +578,48 @@ def patch_shell_radii(radius: np.ndarray, settings: BEMSettings, ids: np.ndarray
     return np.ascontiguousarray(a)
 
 
-def attach(lmp, fix_id: str = "bem", settings: BEMSettings | None = None) -> Coupling:
-    """Assign charges (Eq. 23) and register the BEM callback on ``fix external`` ``fix_id``."""
+def _gathered(ranks, a):
+    """Every rank's rows of ``a`` (1-D or (n, 3)), in rank order, on every rank."""
+    if ranks is None or ranks.size == 1:
+        return np.ascontiguousarray(a)
+    parts = ranks.comm.allgather(np.ascontiguousarray(a))
+    return np.ascontiguousarray(np.concatenate(parts))
+
+
+def attach(lmp, fix_id: str = "bem", settings: BEMSettings | None = None, ranks=None) -> Coupling:
+    """Assign charges (Eq. 23) and register the BEM callback on ``fix external`` ``fix_id``.
+
+    On P > 1 MPI ranks (``ranks``: a :class:`lammps_plugin.parallel.World`, default the
+    process's) every callback gathers the positions of all atoms, rank 0 solves (or holds) and
+    broadcasts the forces, and each rank adds those of its own atoms (:meth:`Coupling.raw_callback`)."""
     settings = settings or BEMSettings.from_lammps(lmp)
-    if lmp.extract_setting("world_size") != 1:
-        raise ValueError("the BEM coupling runs LAMMPS on one MPI rank (every atom local); "
-                         f"got {lmp.extract_setting('world_size')} ranks")
+    nranks = lmp.extract_setting("world_size")
+    if nranks > 1 and ranks is None:
+        from .parallel import world
+        ranks = world()
+    if nranks > 1 and (ranks is None or ranks.size != nranks):
+        raise ValueError(f"the BEM coupling needs the communicator LAMMPS runs on ({nranks} ranks)")
     nlocal = lmp.extract_global("nlocal")
-    ids = np.array(lmp.numpy.extract_atom("id")[:nlocal], dtype=np.int64)
+    local_ids = np.array(lmp.numpy.extract_atom("id")[:nlocal], dtype=np.int64)
+    ids = _gathered(ranks, local_ids)
     order = np.argsort(ids)
-    patch_radii = patch_shell_radii(np.array(lmp.numpy.extract_atom("radius")[:nlocal], dtype=float)[order],
-                                    settings, ids[order])
+    radius = _gathered(ranks, np.array(lmp.numpy.extract_atom("radius")[:nlocal], dtype=float))
+    patch_radii = patch_shell_radii(radius[order], settings, ids[order])
     qarr = lmp.numpy.extract_atom("q")
     if qarr is None:
         raise ValueError("the deck must define per-atom charges: `fix qprop all property/atom q ghost yes`")
     source = lmp.extract_variable("charges") if lmp.has_id("variable", "charges") else None
     if source == "deck":  # keep the charges the deck set (`set atom ... charge`)
-        q_sorted = np.array(qarr[:nlocal], dtype=float)[order]
+        q_sorted = _gathered(ranks, np.array(qarr[:nlocal], dtype=float))[order]
     else:  # the exponential distribution of Eq. 23, one realization per charge_seed
         sigma_f = exponential_surface_charges(len(ids), settings.sigma0, settings.charge_seed)
         q_sorted = net_charges(sigma_f, patch_radii)   # Eq. 23 is a density on each particle's own surface
-        qarr[:nlocal][order] = q_sorted
+        qarr[:nlocal] = q_sorted[np.searchsorted(ids[order], local_ids)]
     mode = choose_mode(settings.kappa_p, settings.kappa_0)
     coupling = Coupling(lmp=lmp, fix_id=fix_id, settings=settings, ids=ids[order],
                         charges=np.ascontiguousarray(q_sorted, dtype=float), mode=mode, patch_radii=patch_radii)
-    if mode == "bem":
+    coupling.ranks = ranks if ranks is not None and ranks.size > 1 else None
+    if mode == "bem" and (coupling.ranks is None or coupling.ranks.root):
         from . import bem  # imported only when a scene needs it
 
         coupling.solver = bem.Solver(patch_radii, q_sorted, settings.kappa_p, settings.kappa_0,

@@ -222,9 +222,6 @@ def _prepare(deck, variables, out_dir, progress, inputs_dir, resume, nranks) -> 
         _check_data(variables, values, accepted)
     plugin = _resolve_contact(variables, values, accepted, verbose=progress)
     _resolve_radii(variables, values, accepted)
-    if nranks > 1 and values.get("charged", "0").strip() not in ("0", "0.0"):
-        raise DeckError(f"charged: the electrostatics (BEM) coupling runs on one MPI rank only ({nranks} "
-                        "given); run charged scenes without mpirun, neutral ones (-var charged 0) on any number")
 
     # material overrides invalidate the calibrated damping of `contact lammps` unless given
     if any(k in variables for k in MATERIAL_VARS) and not ({"eta_pp", "eta_pw"} & set(variables)) \
@@ -525,12 +522,9 @@ class _Session:
             _check_setup(lmp, self.values, self.allow_large_dt)
             self.checked = True
         if self.coupling is None and lmp.has_id("fix", "bem"):  # the deck declared the callback
-            if self.ranks.size > 1:
-                raise DeckError(f"fix bem: the electrostatics (BEM) coupling runs on one MPI rank only "
-                                f"({self.ranks.size} given)")
             from .coupling import attach  # neutral scenes never import the BEM
 
-            self.coupling = attach(lmp, "bem")
+            self.coupling = attach(lmp, "bem", ranks=self.ranks)
             self.stop.coupling = self.coupling
             if self.stop.requested:
                 self.coupling.request_halt()

@@ -1,7 +1,7 @@
 """The driver under ``mpirun -np P python3 driver/run.py ...`` (lammps_plugin/parallel.py):
 rank 0 writes the run folder and the one error line, a run on 2 ranks reproduces 1 rank to
 the chaos floor, a run interrupted on 2 ranks resumes on 1 (and the reverse), charged runs
-are refused on P > 1 with one line.
+(Coulomb mode and the BEM) on 2 ranks reproduce 1.
 
 The chaos floor is measured in each test: the deviation of the final positions that a
 1e-15 m change of gap0 causes on one rank.  In the 0.5 ms after a 0.25 m/s impact it is
@@ -101,14 +101,38 @@ def test_interrupted_on_two_ranks_resumes_on_one_and_the_reverse(tmp_path):
         assert deviation(ref, cut) < 1e-12
 
 
-def test_charged_run_on_two_ranks_is_refused_in_one_line(tmp_path):
-    res = run(2, "inputs/impact.lmp", "-var", "charged", "1", "-var", "tmax", "1e-6", "--out", str(tmp_path / "q"),
-              "--no-progress")
-    assert res.returncode == 2
-    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error: charged: the electrostatics (BEM) coupling runs on one"), \
-        res.stderr
-    assert not (tmp_path / "q").exists()
+def test_charged_impact_on_two_ranks_reproduces_one_below_the_chaos_floor(tmp_path):
+    """Coulomb mode (kappa_p = 1) with the adaptive rule: every callback gathers all atoms,
+    rank 0 decides and computes, every rank adds its own atoms' forces; 2 ranks against 1
+    below the chaos floor, the same number of solves."""
+    charged = [a if a != "0" or IMPACT[i - 1] != "charged" else "1" for i, a in enumerate(IMPACT)]
+    extra = ["-var", "kappa_p", "1", "-var", "bem_every", "20", "-var", "bem_adapt", "3e-3"]
+    for name, ranks, gap0 in (("one", 1, "1e-7"), ("nudged", 1, "1.00000001e-7"), ("two", 2, "1e-7")):
+        res = run(ranks, *charged, *extra, "-var", "gap0", gap0, "--out", str(tmp_path / name))
+        assert res.returncode == 0, res.stderr
+    floor = deviation(tmp_path / "one", tmp_path / "nudged")
+    assert floor > 1e-8
+    assert deviation(tmp_path / "one", tmp_path / "two") < floor
+    one, two = (json.loads((tmp_path / n / "summary.json").read_text()) for n in ("one", "two"))
+    assert two["status"] == "ok" and two["bem_mode"] == "coulomb"
+    assert abs(two["n_bem_updates"] - one["n_bem_updates"]) <= 0.05 * one["n_bem_updates"]
+    assert two["n_bem_updates"] + two["n_bem_skipped"] == one["n_bem_updates"] + one["n_bem_skipped"]
+
+
+def test_bem_run_on_two_ranks_equals_one(tmp_path):
+    """The BEM (kappa_p = 10, 72 patches) on 2 ranks: rank 0 solves, the forces reach every
+    rank's atoms; over 8,000 steps before the impact (no chaos yet) the positions equal the
+    1-rank run's to 1e-13 m, and the solves' GMRES iterations are the same."""
+    args = ["inputs/impact.lmp", "-var", "charged", "1", "-var", "kappa_p", "10", "-var", "npatch", "72",
+            "-var", "tmax", "2e-5", "-var", "bem_every", "20", "-var", "bem_adapt", "3e-3",
+            "-var", "dump_every", "4000", "-var", "settle_window", "0", "--no-progress"]
+    for name, ranks in (("one", 1), ("two", 2)):
+        res = run(ranks, *args, "--out", str(tmp_path / name))
+        assert res.returncode == 0, res.stderr
+    assert deviation(tmp_path / "one", tmp_path / "two") < 1e-13
+    one, two = (json.loads((tmp_path / n / "summary.json").read_text()) for n in ("one", "two"))
+    assert two["bem_mode"] == "bem" and two["n_bem_updates"] == one["n_bem_updates"] >= 1
+    assert two["gmres_iterations_mean"] == one["gmres_iterations_mean"]
 
 
 def test_plugin_path_prints_the_compiled_plugin():

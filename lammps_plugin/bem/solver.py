@@ -78,8 +78,8 @@ RESOLUTION_LIMIT = 2.79  # L sqrt(gap/r) below which the estimate exceeds 1e-2
 #: smallest N for which the far field goes through the octree of spheretree.py
 TREE_MIN_N = 200
 #: smallest N for which far_field="auto" takes the FMM (bem/fmm.py) instead of the treecode:
-#: warm updates of packed balls, side by side on 2 cores, FMM/treecode 0.94 (300), 1.16 (1,000),
-#: 1.15 (2,000), 1.00 (4,000), 0.77 (10,000) -- benchmarks/bench_bem_scale.py
+#: warm updates of packed balls (benchmarks/bench_bem_scale.py, 2 cores), FMM/treecode 1.09 (1,000),
+#: 0.96 (4,000), 0.90 (10,000); side by side in one process 0.94 (300), 1.16 (1,000), 1.15 (2,000)
 FMM_MIN_N = 4000
 
 
