@@ -58,7 +58,7 @@ if pairs and N >= 200:
     C = np.asarray(r.coefficients)
     tabs = translate.sparse_tables(L)
     Bp = np.empty((N, (L + 2) ** 2))
-    translate.m2l_local(x, S.radii, C, L, L + 1, L, np.log(1e-5), *tabs, Bp)
+    translate.m2l_local(x, S.radii, C, L, L + 1, L, np.log(1e-5), *tabs, Bp, np.arange(N))
     tree = spheretree.build_tree(x, S.radii)
     if ff == "fmm":
         B = fmm.m2l_local_fmm(x, S.radii, C, L, L + 1, 1e-5, tree)
@@ -66,7 +66,7 @@ if pairs and N >= 200:
         B = np.empty_like(Bp)
         spheretree.m2l_local_tree(x, S.radii, C, L, L + 1, np.log(1e-5), spheretree.acceptance(L, 1e-5),
                                   tree.z, tree.R, tree.perm, tree.first, tree.count, tree.child0,
-                                  tree.nchild, *tabs, spheretree.m2m_table(L), B)
+                                  tree.nchild, *tabs, spheretree.m2m_table(L), B, np.arange(N))
     out["error_vs_pairs"] = float(np.abs(B - Bp).max() / np.abs(Bp).max())
 print(json.dumps(out))
 """

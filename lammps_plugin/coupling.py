@@ -377,10 +377,11 @@ class Coupling:
             self(caller, ntimestep, nlocal, tag, x, f)
 
     def _mpi_call(self, caller, ntimestep, nlocal, tag, x, f):
-        """P > 1 ranks: gather every atom's id and position (rank order), let rank 0 run the
-        serial callback on all of them, broadcast its forces, energy and error, and add each
-        rank's own rows.  Every rank sets the energy and, on an error, ``bem_error`` (so that
-        fix halt stops all of them at this step)."""
+        """P > 1 ranks: gather every atom's id and position (rank order), run the serial
+        callback on all of them on every rank (rank 0's hold-or-solve decision broadcast in
+        :meth:`__call__`, the solve collective: each rank evaluates its rows), broadcast rank
+        0's forces, energy and error, and add each rank's own rows.  Every rank sets the
+        energy and, on an error, ``bem_error`` (so that fix halt stops all of them at this step)."""
         comm = self.ranks.comm
         counts = np.empty(self.ranks.size, np.int64)
         comm.Allgather(np.array([nlocal], np.int64), counts)
@@ -391,9 +392,9 @@ class Coupling:
         comm.Allgatherv(np.ascontiguousarray(x[:nlocal], dtype=float), [x_all, 3 * counts])
         f_all = np.zeros((n, 3))
         meta = np.zeros(3)                      # energy [J], error flag, solves so far
+        if self.error is None:
+            self(caller, ntimestep, n, tag_all, x_all, f_all)
         if self.ranks.root:
-            if self.error is None:
-                self(caller, ntimestep, n, tag_all, x_all, f_all)
             meta[:] = self.last_energy, float(self.error is not None), self.n_updates
         comm.Bcast(f_all, root=0)
         comm.Bcast(meta, root=0)
@@ -425,6 +426,8 @@ class Coupling:
             adapt = self.settings.adapt
             holding = adapt > 0.0 and self._hold is not None and nlocal > 1
             i, j, d, gap, m = self._gather(ntimestep, nlocal, tag, x, f, holding)
+            if self.ranks is not None:                     # rank 0 decides for all
+                gap, m = self.ranks.bcast((gap, m))
             if gap < 0.0:
                 self._intersection(ntimestep, i, j, d)
             if holding:
@@ -578,6 +581,17 @@ def patch_shell_radii(radius: np.ndarray, settings: BEMSettings, ids: np.ndarray
     return np.ascontiguousarray(a)
 
 
+def _share_cores(comm) -> None:
+    """numba threads per rank = this node's cores / this node's ranks (P ranks each with a
+    thread per core would run P^2 threads on P cores)."""
+    import numba
+    from mpi4py import MPI
+
+    local = comm.Split_type(MPI.COMM_TYPE_SHARED)
+    numba.set_num_threads(max(1, numba.config.NUMBA_NUM_THREADS // local.Get_size()))
+    local.Free()
+
+
 def _gathered(ranks, a):
     """Every rank's rows of ``a`` (1-D or (n, 3)), in rank order, on every rank."""
     if ranks is None or ranks.size == 1:
@@ -590,8 +604,10 @@ def attach(lmp, fix_id: str = "bem", settings: BEMSettings | None = None, ranks=
     """Assign charges (Eq. 23) and register the BEM callback on ``fix external`` ``fix_id``.
 
     On P > 1 MPI ranks (``ranks``: a :class:`lammps_plugin.parallel.World`, default the
-    process's) every callback gathers the positions of all atoms, rank 0 solves (or holds) and
-    broadcasts the forces, and each rank adds those of its own atoms (:meth:`Coupling.raw_callback`)."""
+    process's) every callback gathers the positions of all atoms; all ranks take rank 0's
+    decision (hold or solve) and solve together (each its share of every far-field
+    evaluation, :class:`lammps_plugin.bem.partition.RowPartition`); rank 0's forces are
+    broadcast and each rank adds those of its own atoms (:meth:`Coupling.raw_callback`)."""
     settings = settings or BEMSettings.from_lammps(lmp)
     nranks = lmp.extract_setting("world_size")
     if nranks > 1 and ranks is None:
@@ -619,11 +635,14 @@ def attach(lmp, fix_id: str = "bem", settings: BEMSettings | None = None, ranks=
     coupling = Coupling(lmp=lmp, fix_id=fix_id, settings=settings, ids=ids[order],
                         charges=np.ascontiguousarray(q_sorted, dtype=float), mode=mode, patch_radii=patch_radii)
     coupling.ranks = ranks if ranks is not None and ranks.size > 1 else None
-    if mode == "bem" and (coupling.ranks is None or coupling.ranks.root):
+    if coupling.ranks is not None:
+        _share_cores(coupling.ranks.comm)
+    if mode == "bem":
         from . import bem  # imported only when a scene needs it
 
         coupling.solver = bem.Solver(patch_radii, q_sorted, settings.kappa_p, settings.kappa_0,
-                                     n_patches=settings.n_patches, tol=settings.tol)
+                                     n_patches=settings.n_patches, tol=settings.tol,
+                                     comm=coupling.ranks.comm if coupling.ranks is not None else None)
     coupling.report_stats = all(lmp.has_id("variable", v) for v in ("bem_iter", "bem_res", "bem_sec"))
     register_raw_callback(lmp, fix_id, coupling)
     return coupling

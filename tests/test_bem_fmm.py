@@ -79,7 +79,7 @@ def test_fmm_equals_pair_by_pair(ball, tol, bound):
     r = np.full(len(c), RP)
     C = np.random.default_rng(4).standard_normal((len(c), (L + 1) ** 2)) * 1e-6
     Bp = np.empty((len(c), (L + 2) ** 2))
-    translate.m2l_local(c, r, C, L, L + 1, L, np.log(tol), *translate.sparse_tables(L), Bp)
+    translate.m2l_local(c, r, C, L, L + 1, L, np.log(tol), *translate.sparse_tables(L), Bp, np.arange(len(c)))
     Bf = fmm.m2l_local_fmm(c, r, C, L, L + 1, tol, spheretree.build_tree(c, r))
     assert np.abs(Bf - Bp).max() <= bound * np.abs(Bp).max()
 

@@ -67,10 +67,10 @@ def test_tree_far_field_equals_pair_by_pair(agglomerate200):
     t = spheretree.build_tree(c, r)
     tabs = translate.sparse_tables(L)
     Bp = np.empty((len(c), (L + 2) ** 2))
-    translate.m2l_local(c, r, C, L, L + 1, L, np.log(1e-9), *tabs, Bp)
+    translate.m2l_local(c, r, C, L, L + 1, L, np.log(1e-9), *tabs, Bp, np.arange(len(c)))
     Bt = np.empty_like(Bp)
     spheretree.m2l_local_tree(c, r, C, L, L + 1, np.log(1e-9), spheretree.acceptance(L, 1e-9), t.z, t.R,
-                              t.perm, t.first, t.count, t.child0, t.nchild, *tabs, spheretree.m2m_table(L), Bt)
+                              t.perm, t.first, t.count, t.child0, t.nchild, *tabs, spheretree.m2m_table(L), Bt, np.arange(len(c)))
     assert np.abs(Bt - Bp).max() <= 1e-8 * np.abs(Bp).max()
     assert spheretree.acceptance(L, 1e-9) ** (L + 1) == pytest.approx(1e-9)
 

@@ -35,7 +35,7 @@ def test_rotation_m2l_matches_direct_node_sums():
     r = rng.uniform(0.9, 1.1, 4)
     C = rng.standard_normal((4, (L + 1) ** 2))
     B = np.empty_like(C)
-    translate.m2l_local(c, r, C, L, L, L, np.log(1e-14), *translate.sparse_tables(L), B)
+    translate.m2l_local(c, r, C, L, L, L, np.log(1e-14), *translate.sparse_tables(L), B, np.arange(len(c)))
     o2 = -_deg(L)[None, :] / r[:, None] * B
     g = sphere_grid(40)        # fine target grid: its projection does not alias degrees > L
     o1 = np.empty_like(C)
@@ -57,7 +57,7 @@ def test_local_potential_matches_multipole_series():
     C = rng.standard_normal((2, (L + 1) ** 2))
     C[0] = 0.0                                 # only sphere 1 is a source for sphere 0
     B = np.empty((2, (L + 2) ** 2))
-    translate.m2l_local(c, r, C, L, L + 1, L, np.log(1e-16), *translate.sparse_tables(L), B)
+    translate.m2l_local(c, r, C, L, L + 1, L, np.log(1e-16), *translate.sparse_tables(L), B, np.arange(len(c)))
     u = rng.standard_normal((20, 3))
     u /= np.linalg.norm(u, axis=1)[:, None]
     rho = 0.3                                  # |x - c_0| = 0.3 a_0: local series converges fast
@@ -115,8 +115,8 @@ def test_serial_equals_parallel_kernel():
     tabs = translate.sparse_tables(L)
     B1 = np.empty((12, (L + 2) ** 2))
     B2 = np.empty_like(B1)
-    translate.m2l_local(c, r, C, L, L + 1, L, np.log(1e-7), *tabs, B1)
-    translate.m2l_local_serial(c, r, C, L, L + 1, L, np.log(1e-7), *tabs, B2)
+    translate.m2l_local(c, r, C, L, L + 1, L, np.log(1e-7), *tabs, B1, np.arange(len(c)))
+    translate.m2l_local_serial(c, r, C, L, L + 1, L, np.log(1e-7), *tabs, B2, np.arange(len(c)))
     np.testing.assert_allclose(B1, B2, rtol=1e-12, atol=1e-12 * np.abs(B1).max())
 
 

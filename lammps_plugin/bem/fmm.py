@@ -42,6 +42,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import spheretree, translate
+from .partition import RowPartition
 from .translate import _multiples, _srot, _zrot
 
 
@@ -204,9 +205,9 @@ def interaction_lists(tree: spheretree.SphereTree, theta: float) -> InteractionL
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def _m2l_cells(sc, sr, S, N, z, R, m2l_ptr, m2l_src, L, Q, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T, Loc):
-    ncell = z.shape[0]
-    for k in prange(ncell):
+def _m2l_cells(sc, sr, S, N, z, R, m2l_ptr, m2l_src, L, Q, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T, Loc, cells):
+    for t_ in prange(cells.shape[0]):
+        k = cells[t_]
         a, b = m2l_ptr[k], m2l_ptr[k + 1]
         idx = np.empty(max(b - a, 1), np.int64)
         for t in range(a, b):
@@ -226,9 +227,10 @@ def _downward(Loc, z, R, child0, nchild, levels, Q, Jp, Jc, Jv, Tp, Tc, Tv, V):
 
 @njit(parallel=True, fastmath=True, cache=True)
 def _targets(centers, radii, sc, sr, S, N, z, R, perm, first, count, near_ptr, near_src, leaf_of,
-             near_max, Loc, L, Q, pcap, log_tol, theta, Jp, Jc, Jv, Tp, Tc, Tv, T, V, out):
-    for k in prange(N):
-        i = translate.interleaved(k, N)
+             near_max, Loc, L, Q, pcap, log_tol, theta, Jp, Jc, Jv, Tp, Tc, Tv, T, V, out, targets):
+    nt = targets.shape[0]
+    for k in prange(nt):
+        i = targets[translate.interleaved(k, nt)]
         A = leaf_of[i]
         xi = centers[i]
         ai = radii[i]
@@ -259,12 +261,13 @@ def list_tolerance(tol: float) -> float:
 
 
 def m2l_local_fmm(centers, radii, C, L, Q, tol, tree: spheretree.SphereTree,
-                  lists: InteractionLists | None = None, out=None, pcap=None):
+                  lists: InteractionLists | None = None, out=None, pcap=None, part=None):
     """Local coefficients B (N, (Q+1)^2) of the potential of all other spheres on each S_i
     (as :func:`.translate.m2l_local`, pcap = L), by the FMM over ``tree``; truncation
     tolerance ``tol`` (relative, per interaction, as the pair translations').  ``lists``:
     built for ``list_tolerance(tol)`` or any stricter tolerance (by :func:`interaction_lists`);
-    ``pcap``: the spheres' own degree in the near field (0 for monopoles; default L)."""
+    ``pcap``: the spheres' own degree in the near field (0 for monopoles; default L); ``part``:
+    a :class:`.partition.RowPartition` (MPI: this rank's cells and spheres, then allgathered)."""
     N = len(centers)
     pcap = L if pcap is None else int(pcap)
     theta = spheretree.acceptance(L, list_tolerance(tol))
@@ -284,13 +287,15 @@ def m2l_local_fmm(centers, radii, C, L, Q, tol, tree: spheretree.SphereTree,
     sr = np.concatenate((radii, tree.R))
     ncQ = (Q + 1) ** 2
     Loc = np.empty((len(tree.z), ncQ))
+    part = part if part is not None else RowPartition()
     _m2l_cells(sc, sr, S, N, tree.z, tree.R, lists.m2l_ptr, lists.m2l_src, L, Q, log_tol,
-               Jp, Jc, Jv, Tp, Tc, Tv, T, Loc)
+               Jp, Jc, Jv, Tp, Tc, Tv, T, Loc, part.mine(len(tree.z)))
+    part.gather(Loc)
     V = l2l_table(Q)             # (sparse_tables(L) holds the rotations up to degree L + 1)
     _downward(Loc, tree.z, tree.R, tree.child0, tree.nchild, lists.levels, Q, *tabs[:6], V)
     if out is None:
         out = np.empty((N, ncQ))
     _targets(centers, radii, sc, sr, S, N, tree.z, tree.R, tree.perm, tree.first, tree.count,
              lists.near_ptr, lists.near_src, lists.leaf_of, lists.near_max, Loc, L, Q, pcap, log_tol,
-             theta, Jp, Jc, Jv, Tp, Tc, Tv, T, V, out)
-    return out
+             theta, Jp, Jc, Jv, Tp, Tc, Tv, T, V, out, part.mine(N))
+    return part.gather(out)

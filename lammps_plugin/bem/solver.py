@@ -46,6 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import fmm, spheretree, translate
+from .partition import RowPartition
 from .gmres import gmres
 from .mesh import degree_from_n_patches, sphere_grid
 from ..constants import EPS0
@@ -231,7 +232,7 @@ class Solver:
     """
 
     def __init__(self, radii, charges, kappa_p, kappa_0=1.0, *, n_patches=392, tol=1e-4,
-                 maxiter=600, on_fail="warn", parallel=None, far_field="auto"):
+                 maxiter=600, on_fail="warn", parallel=None, far_field="auto", comm=None):
         self.radii, self.charges, self.kappa_p, self.kappa_0, self.tol = _validate_static(
             radii, charges, kappa_p, kappa_0, tol)
         self.L = degree_from_n_patches(n_patches)
@@ -261,6 +262,8 @@ class Solver:
         self.tree_min = TREE_MIN_N
         if far_field not in ("auto", "fmm", "tree"):
             raise ValueError(f"far_field must be 'auto', 'fmm' or 'tree', got {far_field!r}")
+        #: the evaluations' rows split over the ranks of ``comm`` (mpi4py), allgathered
+        self.part = RowPartition(comm)
         #: far field from tree_min on: "fmm" (cell-to-cell, :mod:`.fmm`), "tree" (cell-to-sphere)
         #: or "auto" (the treecode below FMM_MIN_N spheres, the FMM from there on)
         self.far_field = far_field
@@ -308,23 +311,25 @@ class Solver:
     def _local(self, centers, C, Q, tol_f, tree=None):
         """Local coefficients (N, (Q+1)^2) of the potential of the other spheres on each S_i
         (far spheres through the cells of ``tree``, a :class:`.spheretree.SphereTree`: by the
-        FMM of :mod:`.fmm`, or by the treecode when ``far_field == "tree"``)."""
+        FMM of :mod:`.fmm`, or by the treecode when ``far_field == "tree"``); under MPI each rank
+        computes its rows (:class:`.partition.RowPartition`) and every rank gets all of them."""
         B = np.empty((self.N, (Q + 1) ** 2))
         C = np.ascontiguousarray(C, float)
+        mine = self.part.mine(self.N)
         if tree is not None and self._far() == "tree":
             t = tree
             spheretree.m2l_local_tree(
                 centers, self.radii, C, self.L, Q, float(np.log(tol_f)),
                 spheretree.acceptance(self.L, tol_f), t.z, t.R, t.perm, t.first, t.count,
-                t.child0, t.nchild, *translate.sparse_tables(self.L), spheretree.m2m_table(self.L), B)
-            return B
+                t.child0, t.nchild, *translate.sparse_tables(self.L), spheretree.m2m_table(self.L), B, mine)
+            return self.part.gather(B)
         if tree is not None:
             return fmm.m2l_local_fmm(centers, self.radii, C, self.L, Q, tol_f, tree,
-                                     self._fmm_lists(tree, tol_f), B)
+                                     self._fmm_lists(tree, tol_f), B, part=self.part)
         kern = translate.m2l_local if self._parallel else translate.m2l_local_serial
         kern(centers, self.radii, C, self.L, Q, self.L,
-             float(np.log(tol_f)), *translate.sparse_tables(self.L), B)
-        return B
+             float(np.log(tol_f)), *translate.sparse_tables(self.L), B, mine)
+        return self.part.gather(B)
 
     def _far(self):
         """The far-field path this solver takes from tree_min on: "fmm" or "tree"."""
@@ -345,11 +350,11 @@ class Solver:
             C = np.zeros((self.N, self.grid.ncoef))
             C[:, 0] = self.c00
             return fmm.m2l_local_fmm(centers, self.radii, C, self.L, Q, tol_f, tree,
-                                     self._fmm_lists(tree, tol_f), B, pcap=0)
+                                     self._fmm_lists(tree, tol_f), B, pcap=0, part=self.part)
         kern = translate.monopole_local if self._parallel else translate.monopole_local_serial
         kern(centers, self.radii, self.radii * self.c00, Q, float(np.log(tol_f)),
-             translate.legendre_norms(Q), B)
-        return B
+             translate.legendre_norms(Q), B, self.part.mine(self.N))
+        return self.part.gather(B)
 
     def _solve_m2l(self, centers, external_field):
         g = self.grid

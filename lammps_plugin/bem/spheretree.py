@@ -215,8 +215,8 @@ def _sources(i, xi, ai, N, z, R, perm, first, count, child0, nchild, theta, idx,
 
 @njit(parallel=True, fastmath=True, cache=True)
 def m2l_local_tree(centers, radii, C, L, Q, log_tol, theta, z, R, perm, first, count, child0,
-                   nchild, Jp, Jc, Jv, Tp, Tc, Tv, T, W, out):
-    """As :func:`.translate.m2l_local` (pcap = L), far spheres grouped into cells."""
+                   nchild, Jp, Jc, Jv, Tp, Tc, Tv, T, W, out, targets):
+    """As :func:`.translate.m2l_local` (pcap = L; rows of ``targets``), far spheres grouped into cells."""
     N = centers.shape[0]
     ncell = z.shape[0]
     A = translate.exterior_coefficients(C, radii, L)
@@ -229,8 +229,9 @@ def m2l_local_tree(centers, radii, C, L, Q, log_tol, theta, z, R, perm, first, c
     S = np.concatenate((A, M))
     sc = np.concatenate((centers, z))
     sr = np.concatenate((radii, R))
-    for k in prange(N):
-        i = translate.interleaved(k, N)
+    nt = targets.shape[0]
+    for k in prange(nt):
+        i = targets[translate.interleaved(k, nt)]
         idx = np.empty(N + ncell, np.int64)
         stack = np.empty(8 * ncell + 8, np.int64)
         n = _sources(i, centers[i], radii[i], N, z, R, perm, first, count, child0, nchild, theta,

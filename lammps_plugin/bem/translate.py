@@ -315,27 +315,30 @@ def _m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, pcap, nsph, log_tol
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def m2l_local(centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T, out):
-    """Local coefficients B (N, (Q+1)^2) of the potential of all other spheres on each S_i.
+def m2l_local(centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T, out, targets):
+    """Local coefficients B (N, (Q+1)^2) of the potential of all other spheres on each S_i,
+    written for the spheres i in ``targets`` (all of them: np.arange(N); a rank's share
+    under MPI).
 
     C (N, (L+1)^2) density coefficients (real Y_lm) [C/m^2]; out in eps0 psi [C/m].
     Source degree p_ij <= min(L, pcap), target degree q_ij <= Q (Q = L or L + 1).
     """
     N = centers.shape[0]
+    nt = targets.shape[0]
     A = exterior_coefficients(C, radii, L)
-    for k in prange(N):
-        i = interleaved(k, N)
+    for k in prange(nt):
+        i = targets[interleaved(k, nt)]
         idx = _others(i, N)
         _m2l_target(i, centers[i], radii[i], centers, radii, A, idx, N - 1, L, Q, pcap, N, log_tol,
                     Jp, Jc, Jv, Tp, Tc, Tv, T, out)
 
 
 @njit(fastmath=True, cache=True)
-def m2l_local_serial(centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T, out):
+def m2l_local_serial(centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T, out, targets):
     """Serial build of :func:`m2l_local` (few spheres: no parallel start-up)."""
     N = centers.shape[0]
     A = exterior_coefficients(C, radii, L)
-    for i in range(N):
+    for i in targets:
         idx = _others(i, N)
         _m2l_target(i, centers[i], radii[i], centers, radii, A, idx, N - 1, L, Q, pcap, N, log_tol,
                     Jp, Jc, Jv, Tp, Tc, Tv, T, out)
@@ -439,23 +442,21 @@ def _monopole_target(i, centers, radii, A0, Q, log_tol, Nn, out):
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def monopole_local(centers, radii, A0, Q, log_tol, Nn, out):
+def monopole_local(centers, radii, A0, Q, log_tol, Nn, out, targets):
     """Local coefficients (N, (Q+1)^2) of the monopole potentials A0_j (a_j/|X|) Y_00 of all
     other spheres (the right-hand side of Eq. 10): by the addition theorem
 
         B_nm = A0_j Y_00 a_j a_i^n / D^(n+1) 4 pi/(2n+1) Y_nm(-dhat),   d = c_i - c_j,
 
-    truncated at the smallest n with (a_i/D)^(n+1) <= tol (O(q^2) per pair)."""
-    N = centers.shape[0]
-    for i in prange(N):
-        _monopole_target(i, centers, radii, A0, Q, log_tol, Nn, out)
+    truncated at the smallest n with (a_i/D)^(n+1) <= tol (O(q^2) per pair); rows of ``targets``."""
+    for k in prange(targets.shape[0]):
+        _monopole_target(targets[k], centers, radii, A0, Q, log_tol, Nn, out)
 
 
 @njit(fastmath=True, cache=True)
-def monopole_local_serial(centers, radii, A0, Q, log_tol, Nn, out):
+def monopole_local_serial(centers, radii, A0, Q, log_tol, Nn, out, targets):
     """Serial build of :func:`monopole_local` (few spheres: no parallel start-up)."""
-    N = centers.shape[0]
-    for i in range(N):
+    for i in targets:
         _monopole_target(i, centers, radii, A0, Q, log_tol, Nn, out)
 
 
