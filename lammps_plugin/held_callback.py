@@ -48,24 +48,20 @@ FALLBACK_TYPE = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int64, ctypes.c
                                  ctypes.c_void_p, ctypes.c_void_p)
 
 
-@intrinsic
-def _f64(typingctx, addr):
-    """int64 address -> float64 *"""
-    sig = types.CPointer(types.float64)(types.int64)
+def _pointer_from_address(dtype):
+    """An intrinsic: int64 address -> dtype * (for numba.carray)."""
+    @intrinsic
+    def cast(typingctx, addr):
+        sig = types.CPointer(dtype)(types.int64)
 
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
-    return sig, codegen
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(types.CPointer(dtype)))
+        return sig, codegen
+    return cast
 
 
-@intrinsic
-def _i64(typingctx, addr):
-    """int64 address -> int64 *"""
-    sig = types.CPointer(types.int64)(types.int64)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int64)))
-    return sig, codegen
+_f64 = _pointer_from_address(types.float64)
+_i64 = _pointer_from_address(types.int64)
 
 
 @intrinsic

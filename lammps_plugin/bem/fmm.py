@@ -43,7 +43,7 @@ from numba import njit, prange
 
 from . import spheretree, translate
 from .partition import RowPartition
-from .translate import _multiples, _srot, _zrot
+from .translate import axis_frame, from_axis, to_axis
 
 
 @lru_cache(maxsize=8)
@@ -72,22 +72,11 @@ def _l2l_add(src, k, rho, s0, s1, s2, rho_new, Q, Jp, Jc, Jv, Tp, Tc, Tv, V, dst
     sbm = np.empty(Q + 1)
     pt = np.empty(Q + 1)
     pr = np.empty(Q + 1)
-    rho2 = s0 * s0 + s1 * s1
-    D = np.sqrt(rho2 + s2 * s2)
     for t in range(nc):
         va[t] = src[k, t]
+    D = axis_frame(s0, s1, s2, Q, cm, sm, cbm, sbm)
     if D > 0.0:
-        r = np.sqrt(rho2)
-        if r > 1e-300 * D:
-            ca, sa = s0 / r, s1 / r
-        else:
-            ca, sa = 1.0, 0.0
-        _multiples(ca, sa, Q, cm, sm)
-        _multiples(s2 / D, r / D, Q, cbm, sbm)
-        _zrot(va, Q, cm, sm, 1.0)
-        _srot(va, tmp, Q, Tp, Tc, Tv)
-        _zrot(va, Q, cbm, sbm, 1.0)
-        _srot(va, tmp, Q, Jp, Jc, Jv)
+        to_axis(va, Q, cm, sm, cbm, sbm, tmp, Jp, Jc, Jv, Tp, Tc, Tv)
     pt[0] = 1.0
     pr[0] = 1.0
     for n in range(1, Q + 1):
@@ -105,10 +94,7 @@ def _l2l_add(src, k, rho, s0, s1, s2, rho_new, Q, Jp, Jc, Jv, Tp, Tc, Tv, V, dst
             if m > 0:
                 vb[l * l + l - m] = pr[l] * sn
     if D > 0.0:
-        _srot(vb, tmp, Q, Tp, Tc, Tv)
-        _zrot(vb, Q, cbm, sbm, -1.0)
-        _srot(vb, tmp, Q, Jp, Jc, Jv)
-        _zrot(vb, Q, cm, sm, -1.0)
+        from_axis(vb, Q, cm, sm, cbm, sbm, tmp, Jp, Jc, Jv, Tp, Tc, Tv)
     for t in range(nc):
         dst[kd, t] += vb[t]
 

@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import translate
-from .translate import _multiples, _srot, _zrot
+from .translate import axis_frame, from_axis, to_axis
 
 #: spheres per leaf cell
 LEAF = 8
@@ -122,23 +122,12 @@ def _m2m_add(src, j, a, s0, s1, s2, R, L, Jp, Jc, Jv, Tp, Tc, Tv, W, dst, k):
     sbm = np.empty(L + 1)
     pw = np.empty(L + 1)
     rw = np.empty(L + 2)
-    rho2 = s0 * s0 + s1 * s1
-    D = np.sqrt(rho2 + s2 * s2)
     for t in range(nc):
         va[t] = src[j, t]
+    # the pair M2L's rotation onto the shift axis (translate.py) and back below
+    D = axis_frame(s0, s1, s2, L, cm, sm, cbm, sbm)
     if D > 0.0:
-        rho = np.sqrt(rho2)
-        if rho > 1e-300 * D:
-            ca, sa = s0 / rho, s1 / rho
-        else:
-            ca, sa = 1.0, 0.0
-        _multiples(ca, sa, L, cm, sm)
-        _multiples(s2 / D, rho / D, L, cbm, sbm)
-        # the pair M2L's rotation onto the shift axis (translate.py) and back below
-        _zrot(va, L, cm, sm, 1.0)
-        _srot(va, tmp, L, Tp, Tc, Tv)
-        _zrot(va, L, cbm, sbm, 1.0)
-        _srot(va, tmp, L, Jp, Jc, Jv)
+        to_axis(va, L, cm, sm, cbm, sbm, tmp, Jp, Jc, Jv, Tp, Tc, Tv)
     t_ = D / R
     pw[0] = 1.0
     for n in range(1, L + 1):
@@ -158,10 +147,7 @@ def _m2m_add(src, j, a, s0, s1, s2, R, L, Jp, Jc, Jv, Tp, Tc, Tv, W, dst, k):
             if m > 0:
                 vb[n * n + n - m] = sn
     if D > 0.0:
-        _srot(vb, tmp, L, Tp, Tc, Tv)
-        _zrot(vb, L, cbm, sbm, -1.0)
-        _srot(vb, tmp, L, Jp, Jc, Jv)
-        _zrot(vb, L, cm, sm, -1.0)
+        from_axis(vb, L, cm, sm, cbm, sbm, tmp, Jp, Jc, Jv, Tp, Tc, Tv)
     for t in range(nc):
         dst[k, t] += vb[t]
 

@@ -185,6 +185,40 @@ def _multiples(c, s, n, cm, sm):
         sm[m] = sm[m - 1] * c + cm[m - 1] * s
 
 
+@njit(fastmath=True, inline="always")
+def axis_frame(s0, s1, s2, n, cm, sm, cbm, sbm):
+    """|s|, and the multiples cos/sin(m alpha), cos/sin(m beta) (m <= n) of the angles of
+    s = |s| (sin b cos a, sin b sin a, cos b): the frame rotation of :func:`to_axis`."""
+    rho2 = s0 * s0 + s1 * s1
+    D = np.sqrt(rho2 + s2 * s2)
+    if D > 0.0:
+        rho = np.sqrt(rho2)
+        if rho > 1e-300 * D:
+            _multiples(s0 / rho, s1 / rho, n, cm, sm)
+        else:
+            _multiples(1.0, 0.0, n, cm, sm)
+        _multiples(s2 / D, rho / D, n, cbm, sbm)
+    return D
+
+
+@njit(fastmath=True, inline="always")
+def to_axis(v, n, cm, sm, cbm, sbm, tmp, Jp, Jc, Jv, Tp, Tc, Tv):
+    """Coefficients (degrees <= n) in the frame whose z axis is s (:func:`axis_frame`)."""
+    _zrot(v, n, cm, sm, 1.0)
+    _srot(v, tmp, n, Tp, Tc, Tv)
+    _zrot(v, n, cbm, sbm, 1.0)
+    _srot(v, tmp, n, Jp, Jc, Jv)
+
+
+@njit(fastmath=True, inline="always")
+def from_axis(v, n, cm, sm, cbm, sbm, tmp, Jp, Jc, Jv, Tp, Tc, Tv):
+    """The inverse of :func:`to_axis`."""
+    _srot(v, tmp, n, Tp, Tc, Tv)
+    _zrot(v, n, cbm, sbm, -1.0)
+    _srot(v, tmp, n, Jp, Jc, Jv)
+    _zrot(v, n, cm, sm, -1.0)
+
+
 @njit(inline="always")
 def interleaved(k, N):
     """k-th target in the order 0, ceil(N/2), 1, ceil(N/2) + 1, ... (a permutation of 0..N-1):
