@@ -22,6 +22,8 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from lammps_plugin.cli import Parser  # noqa: E402  one-line errors, exit 2
 BIN = Path(sys.executable).parent
 
 CHILD = r"""
@@ -63,7 +65,7 @@ def child(n, ff, ranks, threads, out):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sizes", default="1000,4000")
     p.add_argument("--ranks", type=int, default=2)
     p.add_argument("--far-field", default="auto", choices=("auto", "fmm", "tree"))
@@ -72,10 +74,13 @@ def main(argv=None):
     try:
         sizes = [int(v) for v in a.sizes.split(",")]
     except ValueError:
-        raise SystemExit(f"error: --sizes must be comma-separated integers >= 200, got {a.sizes!r}")
-    if min(sizes) < 200 or a.ranks < 2 or a.repeats < 1:
-        raise SystemExit("error: --sizes >= 200 (smaller sets have no far field to share), --ranks >= 2, "
-                         "--repeats >= 1")
+        p.error(f"argument --sizes: {a.sizes!r}; allowed: comma-separated integers >= 200")
+    if min(sizes) < 200:
+        p.error(f"argument --sizes: {min(sizes)}; allowed: integers >= 200 (smaller sets have no far field)")
+    if a.ranks < 2:
+        p.error(f"argument --ranks: {a.ranks}; allowed: integers >= 2")
+    if a.repeats < 1:
+        p.error(f"argument --repeats: {a.repeats}; allowed: integers >= 1")
     import numpy as np
 
     P = a.ranks

@@ -29,6 +29,8 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from lammps_plugin.cli import Parser  # noqa: E402  one-line errors, exit 2
 
 CHILD = r"""
 import json, resource, sys, time, warnings
@@ -72,18 +74,18 @@ print(json.dumps(out))
 """
 
 
-def _list(text, conv, name, allowed):
+def _list(p, text, conv, name, allowed):
     try:
         vals = [conv(v) for v in text.split(",") if v.strip()]
     except ValueError:
         vals = []
     if not vals or not all(allowed(v) for v in vals):
-        raise SystemExit(f"error: --{name} must be a comma-separated list of {allowed.__doc__}, got {text!r}")
+        p.error(f"argument --{name}: {text!r}; allowed: a comma-separated list of {allowed.__doc__}")
     return vals
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sizes", default="50,1000,4000,10000")
     p.add_argument("--far-field", default="fmm,tree")
     p.add_argument("--updates", type=int, default=2)
@@ -99,12 +101,12 @@ def main(argv=None):
         """'fmm' or 'tree'"""
         return f in ("fmm", "tree")
 
-    sizes = _list(a.sizes, int, "sizes", size)
-    fields = _list(a.far_field, str.strip, "far-field", field)
+    sizes = _list(p, a.sizes, int, "sizes", size)
+    fields = _list(p, a.far_field, str.strip, "far-field", field)
     if a.updates < 1:
-        raise SystemExit(f"error: --updates must be >= 1, got {a.updates}")
+        p.error(f"argument --updates: {a.updates}; allowed: integers >= 1")
     if a.csv and Path(a.csv).exists():
-        raise SystemExit(f"error: --csv {a.csv} exists; give a new file name")
+        p.error(f"argument --csv: {a.csv} exists; allowed: a new file name (nothing is overwritten)")
     rows = []
     print("| N | far field | cold solve [s] | warm update [s] | per sphere [ms] | GMRES it. | peak RSS [GB] | error vs pairs |")
     print("|---|---|---|---|---|---|---|---|")

@@ -27,6 +27,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from lammps_plugin.cli import Parser  # noqa: E402  one-line errors, exit 2
+sys.path.insert(0, str(ROOT))
 
 
 def one(case, steps, every, folder):
@@ -47,14 +49,14 @@ def one(case, steps, every, folder):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--steps", type=int, default=400000)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--every", type=int, default=20)
     a = p.parse_args(argv)
     for name in ("steps", "repeats", "every"):
         if getattr(a, name) < 1:
-            raise SystemExit(f"error: --{name} must be >= 1, got {getattr(a, name)}")
+            p.error(f"argument --{name}: {getattr(a, name)}; allowed: integers >= 1")
     cases = ("neutral", "fix only", "compiled", "python")
     us = {c: [] for c in cases}
     mod = {c: [] for c in cases}      # us per callback, timed inside (summary bem_time_s)

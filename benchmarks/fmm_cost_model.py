@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from lammps_plugin.cli import Parser  # noqa: E402  one-line errors, exit 2
 
 L, Q, TOL = 13, 14, 1e-5
 
@@ -68,7 +69,7 @@ def per_sphere(n, leaf, theta, stride=7):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sizes", default="50,2000")
     p.add_argument("--leaves", default="2,4,8")
     p.add_argument("--thetas", default="0.25,0.32,0.38,0.44")
@@ -78,9 +79,13 @@ def main(argv=None):
         leaves = [int(v) for v in a.leaves.split(",")]
         thetas = [float(v) for v in a.thetas.split(",")]
     except ValueError:
-        raise SystemExit("error: --sizes, --leaves: comma-separated integers; --thetas: numbers in (0, 0.7]")
-    if min(sizes) < 2 or min(leaves) < 1 or not all(0 < t <= 0.7 for t in thetas):
-        raise SystemExit("error: --sizes >= 2, --leaves >= 1, --thetas in (0, 0.7]")
+        p.error("argument --sizes: (or --leaves, --thetas) not a comma-separated list of numbers")
+    if min(sizes) < 2:
+        p.error(f"argument --sizes: {min(sizes)}; allowed: integers >= 2")
+    if min(leaves) < 1:
+        p.error(f"argument --leaves: {min(leaves)}; allowed: integers >= 1")
+    if not all(0 < t <= 0.7 for t in thetas):
+        p.error(f"argument --thetas: {a.thetas}; allowed: numbers in (0, 0.7]")
     print("| N | leaf | θ | M2L | near pairs | near leaves | total (contact pairs per sphere) |")
     print("|---|---|---|---|---|---|---|")
     for n in sizes:
