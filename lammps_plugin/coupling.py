@@ -279,7 +279,7 @@ class Coupling:
     _fallback_address: int = 0                 # the ctypes thunk of raw_callback (held_callback)
     #: hold forces in the compiled callback (held_callback.py); False: every callback in Python
     compiled_hold = True
-    #: the MPI world on P > 1 ranks (every callback through Python, rank 0 solves), else None
+    #: the MPI world on P > 1 ranks (every callback through Python, the ranks solve together), else None
     ranks = None
 
     def _intersection(self, ntimestep, i, j, d):
