@@ -71,6 +71,12 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:                      # run_deck's own Ctrl-C handling: RunInterrupted
+        from lammps_plugin.runner import RunInterrupted
+        if isinstance(exc, RunInterrupted):
+            print("error: interrupted", file=sys.stderr)
+            return 130
+        raise
     med = {c: statistics.median(v) for c, v in us.items()}
     cmed = {c: statistics.median(v) for c, v in mod.items()}
     ncb = a.steps // a.every

@@ -88,11 +88,16 @@ def main(argv=None):
         p.error(f"argument --thetas: {a.thetas}; allowed: numbers in (0, 0.7]")
     print("| N | leaf | θ | M2L | near pairs | near leaves | total (contact pairs per sphere) |")
     print("|---|---|---|---|---|---|---|")
-    for n in sizes:
-        for leaf in leaves:
-            for th in thetas:
-                m, s, c = per_sphere(n, leaf, th)
-                print(f"| {n:,} | {leaf} | {th:.2f} | {m:.1f} | {s:.1f} | {c:.1f} | {m + s + c:.1f} |", flush=True)
+    try:
+        for n in sizes:
+            for leaf in leaves:
+                for th in thetas:
+                    m, s, c = per_sphere(n, leaf, th)
+                    print(f"| {n:,} | {leaf} | {th:.2f} | {m:.1f} | {s:.1f} | {c:.1f} | {m + s + c:.1f} |",
+                          flush=True)
+    except KeyboardInterrupt:
+        print("error: interrupted; the rows above are complete", file=sys.stderr)
+        return 130
     return 0
 
 
