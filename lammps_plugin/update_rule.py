@@ -45,21 +45,32 @@ from numba import njit
 LINK_GAP = 0.5
 
 
-def fragments(pos: np.ndarray, radii: np.ndarray, rp: float, link_gap: float = LINK_GAP) -> np.ndarray:
-    """Fragment label per sphere: components of pairs with surface gap < link_gap r_p."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+def near_pairs(pos: np.ndarray, radii: np.ndarray, gap_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs (i < j, shape (k, 2)) with surface gap < ``gap_max`` [m], and their gaps [m]."""
     from scipy.spatial import cKDTree
 
-    n = len(pos)
-    if n < 2:
-        return np.zeros(n, dtype=np.int64)
-    pairs = cKDTree(pos).query_pairs(2.0 * float(np.max(radii)) + link_gap * rp, output_type="ndarray")
-    if len(pairs):
-        gap = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1) - radii[pairs[:, 0]] - radii[pairs[:, 1]]
-        pairs = pairs[gap < link_gap * rp]
+    pos = np.asarray(pos, float)
+    if len(pos) < 2:
+        return np.zeros((0, 2), np.int64), np.zeros(0)
+    pairs = cKDTree(pos).query_pairs(2.0 * float(np.max(radii)) + gap_max, output_type="ndarray")
+    pairs = np.sort(pairs.reshape(-1, 2), axis=1).astype(np.int64)
+    gap = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1) - radii[pairs[:, 0]] - radii[pairs[:, 1]]
+    keep = gap < gap_max
+    return pairs[keep], gap[keep]
+
+
+def components(pairs: np.ndarray, n: int) -> np.ndarray:
+    """Connected-component label of each of n spheres linked by ``pairs``."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     return connected_components(g, directed=False)[1].astype(np.int64)
+
+
+def fragments(pos: np.ndarray, radii: np.ndarray, rp: float, link_gap: float = LINK_GAP) -> np.ndarray:
+    """Fragment label per sphere: components of pairs with surface gap < link_gap r_p."""
+    return components(near_pairs(pos, radii, link_gap * rp)[0], len(pos))
 
 
 @njit(cache=True)
@@ -255,31 +266,17 @@ class HoldState:
     LINK_GAP r_p [m]) -- contiguous arrays, as the compiled callback reads them."""
 
     def __init__(self, pos_last, forces_last, radii, rp, eps):
-        from scipy.spatial import cKDTree
-
         self.pos_last = np.array(pos_last, float, order="C")          # copies: the callers
         self.forces_last = np.array(forces_last, float, order="C")    # refill their buffers
         radii = np.ascontiguousarray(radii, float)
         n = len(self.pos_last)
         G = LINK_GAP * rp
-        pairs = (cKDTree(self.pos_last).query_pairs(2.0 * float(np.max(radii)) + G, output_type="ndarray")
-                 if n > 1 else np.zeros((0, 2), np.int64))
-        if len(pairs):
-            d = np.linalg.norm(self.pos_last[pairs[:, 0]] - self.pos_last[pairs[:, 1]], axis=1)
-            gap = d - radii[pairs[:, 0]] - radii[pairs[:, 1]]
-            keep = gap < G
-            pairs, gap = pairs[keep], gap[keep]
-        else:
-            gap = np.zeros(0)
-        pairs = np.sort(pairs, axis=1)
-        self.pi = np.ascontiguousarray(pairs[:, 0], np.int64)
-        self.pj = np.ascontiguousarray(pairs[:, 1], np.int64)
+        pairs, gap = near_pairs(self.pos_last, radii, G)      # the fragments' own links
+        self.pi = np.ascontiguousarray(pairs[:, 0])
+        self.pj = np.ascontiguousarray(pairs[:, 1])
         denom = np.maximum(gap + rp, 1e-3 * rp)
         self.inv_d2 = np.ascontiguousarray(1.0 / denom ** 2)
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
-        g = coo_matrix((np.ones(len(pairs)), (self.pi, self.pj)), shape=(n, n))
-        self.labels = np.ascontiguousarray(connected_components(g, directed=False)[1], np.int64)
+        self.labels = components(pairs, n)
         ncomp = int(self.labels.max()) + 1 if n else 1
         self.R = identity_rotations(ncomp)
         z = np.zeros((ncomp, 3))
