@@ -96,9 +96,51 @@ def coulomb_pairs(x, q, kappa_0, radii):
 
 
 @njit(cache=True)
-def coulomb_forces(x, q, kappa_0):
-    """(forces [N], U_inter [J]) of :func:`coulomb_pairs`."""
+def coulomb_images(x, q, kappa_0, wall_z, beta, frc):
+    """Add to ``frc`` the forces [N] of every sphere's image charge -beta q_j at (x_j, y_j,
+    2 z_w - z_j) (its own included) and return their energy (1/2) sum_i q_i phi_img(x_i) [J]
+    (a plane wall z = ``wall_z`` [m], beta = (kappa_w - kappa_0)/(kappa_w + kappa_0), 1 for a
+    grounded conductor; :mod:`lammps_plugin.bem.wall`):
+
+        F_i = sum_j -beta q_i q_j (x_i - x_j') / (4 pi eps0 kappa_0 |x_i - x_j'|^3)."""
+    n = x.shape[0]
+    c = -beta / (4.0 * math.pi * EPS0 * kappa_0)
+    energy = 0.0
+    for i in range(n):
+        for j in range(n):
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] + x[j, 2] - 2.0 * wall_z
+            r2 = dx * dx + dy * dy + dz * dz
+            r = math.sqrt(r2)
+            qq = c * q[i] * q[j]
+            s = qq / (r2 * r)
+            frc[i, 0] += s * dx
+            frc[i, 1] += s * dy
+            frc[i, 2] += s * dz
+            energy += 0.5 * qq / r
+    return energy
+
+
+@njit(cache=True)
+def lowest_over_wall(x, radii, wall_z):
+    """(i, gap [m]) of the sphere (``radii`` [m]) closest to the plane z = ``wall_z``."""
+    bi = -1
+    gap = np.inf
+    for i in range(x.shape[0]):
+        g = x[i, 2] - radii[i] - wall_z
+        if g < gap:
+            bi, gap = i, g
+    return bi, gap
+
+
+@njit(cache=True)
+def coulomb_forces(x, q, kappa_0, wall_z, beta):
+    """(forces [N], U_inter [J]) of :func:`coulomb_pairs` and, for beta != 0, the wall's images
+    (:func:`coulomb_images`)."""
     frc, energy, _, _, _, _ = coulomb_pairs(x, q, kappa_0, np.zeros(x.shape[0]))
+    if beta != 0.0:
+        energy += coulomb_images(x, q, kappa_0, wall_z, beta, frc)
     return frc, energy
 
 
@@ -117,18 +159,25 @@ def gather(x, tag, order, ids, pos):
 
 
 @njit(cache=True)
-def coulomb_update(x, tag, order, ids, q, kappa_0, radii, pos, f):
-    """The whole Coulomb-mode callback in one call: :func:`gather`, :func:`coulomb_pairs`,
-    the forces written into LAMMPS's array ``f`` (:func:`scatter_rows`).
+def coulomb_update(x, tag, order, ids, q, kappa_0, radii, pos, f, wall_z, beta):
+    """The whole Coulomb-mode callback in one call: :func:`gather`, :func:`coulomb_pairs`
+    (and the wall's images, beta != 0: :func:`coulomb_images`), the forces written into
+    LAMMPS's array ``f`` (:func:`scatter_rows`).
 
     Returns (status, i, j, d, U_inter): status 0 = done; -2 = LAMMPS reordered its atoms (the
     caller rebuilds ``order``); -3 = the patch shells (``radii`` [m]) of the pair (i, j) at
-    centre distance d [m] intersect; -4 = a non-finite force (nothing written)."""
+    centre distance d [m] intersect; -4 = a non-finite force (nothing written); -5 = the patch
+    shell of sphere i reaches the wall plane (d: its centre height above it [m])."""
     if not gather(x, tag, order, ids, pos):
         return -2, -1, -1, 0.0, 0.0
     frc, energy, bi, bj, best, gap = coulomb_pairs(pos, q, kappa_0, radii)
     if gap < 0.0:
         return -3, bi, bj, best, 0.0
+    if beta != 0.0:
+        k, wgap = lowest_over_wall(pos, radii, wall_z)
+        if wgap <= 0.0:
+            return -5, k, -1, pos[k, 2] - wall_z, 0.0
+        energy += coulomb_images(pos, q, kappa_0, wall_z, beta, frc)
     if not math.isfinite(energy) or not np.all(np.isfinite(frc)):
         return -4, -1, -1, best, energy
     scatter_rows(frc, order, f)
@@ -165,7 +214,8 @@ def gather_and_hold(x, tag, order, ids, pos, pos_last, forces_last, pi, pj, inv_
     i, j, d, gap = closest_pair(pos, radii)
     if gap < 0.0:
         return i, j, d, gap, np.inf
-    m = update_rule.relative_motion(pos, pos_last, radii, params[1], labels, R)
+    m = max(update_rule.relative_motion(pos, pos_last, radii, params[1], labels, R),
+            update_rule.frame_motion(pos, pos_last, radii, labels, R, params))
     if m < params[0]:
         update_rule.write_held(forces_last, labels, R, order, f)
     return i, j, d, gap, m
@@ -223,11 +273,16 @@ class BEMSettings:
     dbl: float = 0.3e-6          # buffer-shell thickness [m]: patch radius = LAMMPS radius - dbl
     adapt: float = 0.0           # adaptive rule (update_rule.py): re-solve only when the pair
                                  # motion measure reaches this; 0 = at every callback
+    wall_kappa: float | None = None  # the wall's dielectric constant (inf: grounded metal); None:
+                                     # electrostatically inert (the paper's wall)
+    wall_z: float = 0.0          # the wall plane z [m] (the decks' wall is z = 0)
+    efield: float = 0.0          # applied field E_z in the medium, normal to the wall [V/m]
 
     #: attribute -> deck variable
     DECK_NAMES = {"kappa_p": "kappa_p", "kappa_0": "kappa_0", "n_patches": "npatch", "tol": "gmres_tol",
                   "every": "bem_every", "sigma0": "sigma0", "charge_seed": "charge_seed", "rp": "rp",
-                  "adapt": "bem_adapt", "dbl": "dbl"}
+                  "adapt": "bem_adapt", "dbl": "dbl", "wall_kappa": "wall_kappa", "wall_z": "wall_z",
+                  "efield": "efield"}
 
     @classmethod
     def from_lammps(cls, lmp):
@@ -235,11 +290,17 @@ class BEMSettings:
             if not lmp.has_id("variable", name):
                 return default
             v = lmp.extract_variable(name)
-            return default if v is None else float(v)
+            return default if v is None else v
 
         s = cls()
         for attr, name in cls.DECK_NAMES.items():
             val = var(name, getattr(s, attr))
+            if attr == "wall_kappa":
+                from .deck_ranges import check, wall_kappa_value
+                check(name, val)
+                setattr(s, attr, wall_kappa_value(val))
+                continue
+            val = float(val)
             setattr(s, attr, int(round(val)) if attr in ("n_patches", "every", "charge_seed") else val)
         s.validate()
         return s
@@ -250,7 +311,21 @@ class BEMSettings:
         from .deck_ranges import check
 
         for attr, name in self.DECK_NAMES.items():
-            check(name, getattr(self, attr))
+            v = getattr(self, attr)
+            check(name, "none" if attr == "wall_kappa" and v is None else v)
+
+    @property
+    def beta(self) -> float:
+        """The wall's image factor (:func:`lammps_plugin.bem.wall.image_factor`); 0 without a wall."""
+        if self.wall_kappa is None:
+            return 0.0
+        from .bem.wall import image_factor
+        return image_factor(self.wall_kappa, self.kappa_0)
+
+    @property
+    def external_field(self):
+        """The applied field (3,) [V/m], or None."""
+        return None if self.efield == 0.0 else np.array([0.0, 0.0, self.efield])
 
 
 @dataclass
@@ -289,6 +364,13 @@ class Coupling:
             f"(centre distance {d:.6g} m < r_p,i + r_p,j = {a[i] + a[j]:.6g} m; contact overlap exceeds "
             f"2 dbl: the double-shell model needs a thicker buffer or a smaller impact velocity)")
 
+    def _wall_crossing(self, ntimestep, i, h):
+        raise PatchIntersectionError(
+            f"step {ntimestep}: the patch shell of atom {self.ids[i]} reaches the wall plane z = "
+            f"{self.settings.wall_z:.6g} m (centre height {h:.6g} m <= r_p = {self.patch_radii[i]:.6g} m; "
+            f"the wall contact's overlap exceeds dbl: the double-shell model at an electrostatic wall "
+            f"needs a thicker buffer or a smaller impact velocity)")
+
     def _fail(self, exc, f):
         # ctypes would swallow the exception: record it, halt LAMMPS, re-raise later
         self.error = exc
@@ -314,7 +396,8 @@ class Coupling:
             if nlocal != len(self.ids):
                 raise RuntimeError(f"step {ntimestep}: {nlocal} local atoms, {len(self.ids)} attached "
                                    "(atoms lost, or LAMMPS on several ranks)")
-            args = (self.charges, self.settings.kappa_0, self.patch_radii, self._pos, f)
+            st = self.settings
+            args = (self.charges, st.kappa_0, self.patch_radii, self._pos, f, st.wall_z, self._beta)
             status, i, j, d, energy = coulomb_update(x, tag, self._order, self.ids, *args)
             if status == -2:                               # LAMMPS reordered its atoms
                 self._order = np.ascontiguousarray(np.argsort(np.asarray(tag[:nlocal])), dtype=np.int64)
@@ -326,6 +409,8 @@ class Coupling:
                 self._intersection(ntimestep, i, j, d)
             if status == -4:
                 raise FloatingPointError(f"step {ntimestep}: non-finite electrostatic forces")
+            if status == -5:
+                self._wall_crossing(ntimestep, i, d)
             self.last_energy = energy
             self._set_energy(self.lmp.lmp, self._fix_id_c, energy)
             self.n_updates += 1
@@ -430,6 +515,10 @@ class Coupling:
                 gap, m = self.ranks.bcast((gap, m))
             if gap < 0.0:
                 self._intersection(ntimestep, i, j, d)
+            if self._beta != 0.0:
+                k, wgap = lowest_over_wall(pos, self.patch_radii, self.settings.wall_z)
+                if wgap <= 0.0:
+                    self._wall_crossing(ntimestep, k, pos[k, 2] - self.settings.wall_z)
             if holding:
                 if m < adapt:                              # nothing deformed enough: forces held
                     self.n_skipped += 1
@@ -447,7 +536,9 @@ class Coupling:
             self._set_energy(self.lmp.lmp, self._fix_id_c, energy)
             self.n_updates += 1
             if adapt > 0.0:
-                self._hold = update_rule.HoldState(pos, forces, self.patch_radii, self.settings.rp, adapt)
+                st = self.settings
+                self._hold = update_rule.HoldState(pos, forces, self.patch_radii, st.rp, adapt,
+                                                   st.wall_z if self._beta != 0.0 else None, st.efield != 0.0)
             # per-update stats for thermo, as internal variables the deck declares (BEM solves
             # only: a Coulomb update has no GMRES and takes microseconds)
             if self.report_stats and self.mode == "bem":
@@ -458,6 +549,11 @@ class Coupling:
             self._fail(exc, f)
         finally:
             self.bem_time_s += time.perf_counter() - t0
+
+    @cached_property
+    def _beta(self) -> float:
+        """The wall's image factor, 0 without a wall (settings are fixed once attached)."""
+        return self.settings.beta
 
     @cached_property
     def _clock(self):
@@ -509,8 +605,8 @@ class Coupling:
         """Forces (N, 3) [N] and U_inter [J] at sorted-by-id positions ``pos`` [m]."""
         q = self.charges
         if self.mode == "coulomb":
-            return coulomb_forces(pos, q, self.settings.kappa_0)
-        res = self.solver.solve(pos)
+            return coulomb_forces(pos, q, self.settings.kappa_0, self.settings.wall_z, self._beta)
+        res = self.solver.solve(pos, external_field=self.settings.external_field)
         self.iterations.append(int(res.iterations))
         self.residuals.append(float(res.residual))
         return np.asarray(res.forces, dtype=float), float(res.interaction_energy)
@@ -631,7 +727,7 @@ def attach(lmp, fix_id: str = "bem", settings: BEMSettings | None = None, ranks=
         sigma_f = exponential_surface_charges(len(ids), settings.sigma0, settings.charge_seed)
         q_sorted = net_charges(sigma_f, patch_radii)   # Eq. 23 is a density on each particle's own surface
         qarr[:nlocal] = q_sorted[np.searchsorted(ids[order], local_ids)]
-    mode = choose_mode(settings.kappa_p, settings.kappa_0)
+    mode = choose_mode(settings.kappa_p, settings.kappa_0, settings.external_field)
     coupling = Coupling(lmp=lmp, fix_id=fix_id, settings=settings, ids=ids[order],
                         charges=np.ascontiguousarray(q_sorted, dtype=float), mode=mode, patch_radii=patch_radii)
     coupling.ranks = ranks if ranks is not None and ranks.size > 1 else None
@@ -642,6 +738,7 @@ def attach(lmp, fix_id: str = "bem", settings: BEMSettings | None = None, ranks=
 
         coupling.solver = bem.Solver(patch_radii, q_sorted, settings.kappa_p, settings.kappa_0,
                                      n_patches=settings.n_patches, tol=settings.tol,
+                                     wall_z=settings.wall_z, wall_kappa=settings.wall_kappa,
                                      comm=coupling.ranks.comm if coupling.ranks is not None else None)
     coupling.report_stats = all(lmp.has_id("variable", v) for v in ("bem_iter", "bem_res", "bem_sec"))
     register_raw_callback(lmp, fix_id, coupling)

@@ -64,7 +64,27 @@ RANGES = {
     "tpack": (lambda x: x >= 0, ">= 0 s"),
     "trelax": (lambda x: x > 0, "> 0 s"),
     "kestop": (lambda x: x > 0, "> 0 J"),
+    "wall_z": (lambda x: True, "a finite number [m]"),
+    "efield": (lambda x: True, "a finite number [V/m] (the applied field normal to the wall)"),
 }
+#: the wall's dielectric constant: a word or a number (:func:`wall_kappa_value`)
+WALL_KAPPA = "none (an inert wall), inf (a grounded conductor) or a number > 0 (a dielectric)"
+
+
+def wall_kappa_value(raw):
+    """``wall_kappa`` as the solver takes it: None ('none'), math.inf ('inf') or a float > 0
+    (ValueError otherwise)."""
+    if raw is None:
+        return None
+    word = str(raw).strip().lower()
+    if word == "none":
+        return None
+    if word in ("inf", "infinity"):
+        return math.inf
+    x = _as_float(raw)
+    if isinstance(raw, bool) or x is None or not (x > 0) or math.isnan(x):
+        raise ValueError(f"wall_kappa: value {str(raw)!r} is not allowed; allowed: {WALL_KAPPA}")
+    return x
 #: deck variables that take one of a few words
 CHOICES = {"target": ("pair", "wall"), "charges": ("deck", "eq23"), "radii": ("rp", "data", "auto"),
            "contact": ("marshall", "lammps")}
@@ -80,6 +100,12 @@ def _as_float(raw):
 def problem(name: str, raw) -> str | None:
     """The one-line complaint about ``name = raw`` (``"<name>: value '<raw>' is out of range;
     allowed: ..."``), or None when the value is allowed or ``name`` has no declared range."""
+    if name == "wall_kappa":
+        try:
+            wall_kappa_value(raw)
+        except ValueError as e:
+            return str(e)
+        return None
     if name in RANGES:
         test, allowed = RANGES[name]
         x = _as_float(raw)

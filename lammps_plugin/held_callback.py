@@ -34,6 +34,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from .coupling import gather_and_hold   # (coupling imports this module only when it registers)
+from .update_rule import NPARAMS
 
 (IDS, ORDER, POS, RADII, POS_LAST, F_LAST, PI, PJ, INV_D2, GFAR, LABELS, ROT, PARAMS,
  N, NPAIRS, NCOMP, HOLDING, HELD, FALLBACK, TICKS) = range(20)
@@ -106,9 +107,9 @@ def _held(caller, ntimestep, nlocal, tag_p, x_pp, f_pp):
             carray(_f64(s[POS]), (n, 3)), carray(_f64(s[POS_LAST]), (n, 3)), carray(_f64(s[F_LAST]), (n, 3)),
             carray(_i64(s[PI]), npairs), carray(_i64(s[PJ]), npairs), carray(_f64(s[INV_D2]), npairs),
             carray(_f64(s[GFAR]), (ncomp, ncomp)), carray(_i64(s[LABELS]), n),
-            carray(_f64(s[ROT]), (ncomp, 3, 3)), carray(_f64(s[PARAMS]), 3), carray(_f64(s[RADII]), n),
+            carray(_f64(s[ROT]), (ncomp, 3, 3)), carray(_f64(s[PARAMS]), NPARAMS), carray(_f64(s[RADII]), n),
             carray(f_pp[0], (n, 3)))
-        if i != -2 and gap >= 0.0 and m < carray(_f64(s[PARAMS]), 3)[0]:
+        if i != -2 and gap >= 0.0 and m < carray(_f64(s[PARAMS]), NPARAMS)[0]:
             s[HELD] += 1
             if TIMED:
                 s[TICKS] += _ticks() - t0
@@ -164,7 +165,7 @@ def publish(slots, *, ids, order, pos, radii, fallback_address, hold=None):
         slots[GFAR] = _addr(hold.gfar, np.float64, (ncomp, ncomp))
         slots[LABELS] = _addr(hold.labels, np.int64, (n,))
         slots[ROT] = _addr(hold.R, np.float64, (ncomp, 3, 3))
-        slots[PARAMS] = _addr(hold.params, np.float64, (3,))
+        slots[PARAMS] = _addr(hold.params, np.float64, (NPARAMS,))
         slots[NPAIRS] = npairs
         slots[NCOMP] = ncomp
         slots[HOLDING] = 1

@@ -222,6 +222,7 @@ def _prepare(deck, variables, out_dir, progress, inputs_dir, resume, nranks) -> 
         _check_data(variables, values, accepted)
     plugin = _resolve_contact(variables, values, accepted, verbose=progress)
     _resolve_radii(variables, values, accepted)
+    _check_wall_needs_charges(values, accepted)
 
     # material overrides invalidate the calibrated damping of `contact lammps` unless given
     if any(k in variables for k in MATERIAL_VARS) and not ({"eta_pp", "eta_pw"} & set(variables)) \
@@ -582,6 +583,21 @@ def data_file_radii(path) -> np.ndarray | None:
         return 0.5 * np.array([float(r[2]) for r in rows])
     except (IndexError, ValueError):
         return None
+
+
+def _check_wall_needs_charges(values: dict, accepted: dict) -> None:
+    """An electrostatic wall or an applied field acts through the electrostatics: with
+    ``charged 0`` they would be ignored, so they are refused (one line, naming the variable)."""
+    if "charged" not in accepted or _float_or_none(values.get("charged")) != 0.0:
+        return
+    from .deck_ranges import wall_kappa_value
+
+    if "wall_kappa" in accepted and wall_kappa_value(values.get("wall_kappa", "none")) is not None:
+        raise DeckError(f"wall_kappa: {values['wall_kappa']} needs the electrostatics (-var charged 1); "
+                        "with charged 0 the wall is inert: allowed there: none")
+    if "efield" in accepted and (_float_or_none(values.get("efield")) or 0.0) != 0.0:
+        raise DeckError(f"efield: {values['efield']} V/m needs the electrostatics (-var charged 1); "
+                        "with charged 0 allowed: 0")
 
 
 def _resolve_radii(variables: dict, values: dict, accepted: dict) -> None:

@@ -33,6 +33,18 @@ they are far apart).  When that bound is below EPS the decision is the all-pairs
 (m < EPS exactly when the near pairs' m is), and no far pair can have come into contact
 (EPS <= 0.1 < LINK_GAP / (LINK_GAP + 1)); otherwise the callback measures all pairs, as
 before, without storing anything per pair.
+
+A wall or an applied field (both normal to z, issue 23) break the invariance in part: only
+translations parallel to the wall and rotations about z remain symmetries.  With a wall at
+z_w every sphere is paired with its own image as well (:func:`frame_motion`),
+
+    m_ii' = 2 |z_i - z_i^last| / (2 (z_i^last - z_w - r_i) + r_p),
+
+the pair formula for the sphere and its mirror image (no rotation removed across the
+wall); with an applied field each fragment's tilt counts, m_c = |R_c e_z - e_z| (the
+relative change of the field-induced forces on turning the fragment by that angle).  A
+sphere whose patch shell reaches the wall plane gives m = inf: the callback re-solves (and
+reports it).
 """
 from __future__ import annotations
 
@@ -43,6 +55,8 @@ from numba import njit
 
 #: surface gap [r_p] below which two spheres belong to the same fragment
 LINK_GAP = 0.5
+#: length of HoldState.params: (eps, r_p [m], LINK_GAP r_p [m], wall z_w [m] or -inf, 1.0 if a field)
+NPARAMS = 5
 
 
 def near_pairs(pos: np.ndarray, radii: np.ndarray, gap_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -249,6 +263,28 @@ def relative_motion(pos, pos_last, radii, rp, labels, R):
 
 
 @njit(cache=True)
+def frame_motion(pos, pos_last, radii, labels, R, params):
+    """The wall's and the applied field's terms of m (module docstring): max over spheres of
+    m_ii' (params[3] = z_w [m]; -inf: no wall) and, if params[4] != 0, over fragments of the
+    tilt |R_c e_z - e_z|; inf if a sphere reaches the wall plane."""
+    rp, zw = params[1], params[3]
+    worst = 0.0
+    if zw > -np.inf:
+        for i in range(pos.shape[0]):
+            if pos[i, 2] - radii[i] <= zw:
+                return np.inf
+            m = 2.0 * abs(pos[i, 2] - pos_last[i, 2]) / (2.0 * (pos_last[i, 2] - zw - radii[i]) + rp)
+            if m > worst:
+                worst = m
+    if params[4] != 0.0:
+        for c in range(R.shape[0]):
+            t = math.sqrt(R[c, 0, 2] ** 2 + R[c, 1, 2] ** 2 + (R[c, 2, 2] - 1.0) ** 2)
+            if t > worst:
+                worst = t
+    return worst
+
+
+@njit(cache=True)
 def write_held(forces_last, labels, R, order, f_out):
     """f_out[order[i]] = R_c(i) F_i^last [N]: the last forces turned with their fragments."""
     for i in range(forces_last.shape[0]):
@@ -263,9 +299,10 @@ class HoldState:
     """What the linear-cost rule keeps from a solve: the positions [m], forces [N], fragment
     labels, the near pairs (pi < pj) with 1/denom^2 [1/m^2], the fragments' far-gap bounds
     gfar (ncomp, ncomp) [m], their rotations R (ncomp, 3, 3), and params = (eps, r_p [m],
-    LINK_GAP r_p [m]) -- contiguous arrays, as the compiled callback reads them."""
+    LINK_GAP r_p [m], z_w [m] of a wall or -inf, 1.0 with an applied field else 0.0) --
+    contiguous arrays, as the compiled callback reads them."""
 
-    def __init__(self, pos_last, forces_last, radii, rp, eps):
+    def __init__(self, pos_last, forces_last, radii, rp, eps, wall_z=None, field=False):
         self.pos_last = np.array(pos_last, float, order="C")          # copies: the callers
         self.forces_last = np.array(forces_last, float, order="C")    # refill their buffers
         radii = np.ascontiguousarray(radii, float)
@@ -286,7 +323,8 @@ class HoldState:
         np.maximum.at(ext, self.labels, np.linalg.norm(self.pos_last - z[self.labels], axis=1))
         cz = np.linalg.norm(z[:, None, :] - z[None, :, :], axis=2)
         self.gfar = np.ascontiguousarray(np.maximum(G, cz - ext[:, None] - ext[None, :] - 2.0 * float(np.max(radii))))
-        self.params = np.array([float(eps), float(rp), G])
+        self.params = np.array([float(eps), float(rp), G, -np.inf if wall_z is None else float(wall_z),
+                                1.0 if field else 0.0])
 
 
 @njit(cache=True)
@@ -351,7 +389,7 @@ def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, R, param
                       + (pos[i, 2] - pos[j, 2]) ** 2) - radii[i] - radii[j]
         if g < gap:
             gap, bi, bj = g, i, j
-    m = math.sqrt(worst2)
+    m = max(math.sqrt(worst2), frame_motion(pos, pos_last, radii, labels, R, params))
     if m < eps and gap >= 0.0:
         write_held(forces_last, labels, R, order, f_out)
     return 0, m, bi, bj, gap
@@ -364,15 +402,16 @@ def identity_rotations(ncomp: int) -> np.ndarray:
     return R
 
 
-def held_forces(pos, pos_last, forces_last, radii, rp, labels, eps):
+def held_forces(pos, pos_last, forces_last, radii, rp, labels, eps, wall_z=None, field=False):
     """The last forces rotated with their fragments, or None when the BEM must be re-solved
-    (the callback's rule: :func:`hold_near`, all pairs when its bound decides nothing).
+    (the callback's rule: :func:`hold_near`, all pairs when its bound decides nothing; a wall
+    at ``wall_z`` [m] and an applied ``field`` add the terms of :func:`frame_motion`).
 
     Always None for eps <= 0, no previous solve, or fewer than two spheres.  ``labels`` must
     be the fragments of ``pos_last`` (:func:`fragments`)."""
     if eps <= 0.0 or pos_last is None or len(pos) < 2:
         return None
-    st = HoldState(pos_last, forces_last, radii, rp, eps)
+    st = HoldState(pos_last, forces_last, radii, rp, eps, wall_z, field)
     if not np.array_equal(st.labels, np.asarray(labels)):
         raise ValueError("labels must be fragments(pos_last, radii, rp)")
     pos = np.ascontiguousarray(pos, float)
@@ -382,7 +421,8 @@ def held_forces(pos, pos_last, forces_last, radii, rp, labels, eps):
     status, m, _, _, _ = hold_near(pos, st.pos_last, st.forces_last, st.pi, st.pj, st.inv_d2, st.gfar,
                                    st.labels, st.R, st.params, radii, order, out)
     if status == 1:
-        m = relative_motion(pos, st.pos_last, radii, float(rp), st.labels, st.R)
+        m = max(relative_motion(pos, st.pos_last, radii, float(rp), st.labels, st.R),
+                frame_motion(pos, st.pos_last, radii, st.labels, st.R, st.params))
     if not m < eps:
         return None
     write_held(st.forces_last, st.labels, st.R, order, out)

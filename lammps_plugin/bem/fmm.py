@@ -247,14 +247,17 @@ def list_tolerance(tol: float) -> float:
 
 
 def m2l_local_fmm(centers, radii, C, L, Q, tol, tree: spheretree.SphereTree,
-                  lists: InteractionLists | None = None, out=None, pcap=None, part=None):
+                  lists: InteractionLists | None = None, out=None, pcap=None, part=None, n_targets=None):
     """Local coefficients B (N, (Q+1)^2) of the potential of all other spheres on each S_i
     (as :func:`.translate.m2l_local`, pcap = L), by the FMM over ``tree``; truncation
     tolerance ``tol`` (relative, per interaction, as the pair translations').  ``lists``:
     built for ``list_tolerance(tol)`` or any stricter tolerance (by :func:`interaction_lists`);
     ``pcap``: the spheres' own degree in the near field (0 for monopoles; default L); ``part``:
-    a :class:`.partition.RowPartition` (MPI: this rank's cells and spheres, then allgathered)."""
+    a :class:`.partition.RowPartition` (MPI: this rank's cells and spheres, then allgathered);
+    ``n_targets``: only the first n_targets spheres are targets (the rest sources only, e.g. wall
+    images; default all), the rows of ``out`` returned."""
     N = len(centers)
+    nt = N if n_targets is None else int(n_targets)
     pcap = L if pcap is None else int(pcap)
     theta = spheretree.acceptance(L, list_tolerance(tol))
     if lists is None:
@@ -283,5 +286,5 @@ def m2l_local_fmm(centers, radii, C, L, Q, tol, tree: spheretree.SphereTree,
         out = np.empty((N, ncQ))
     _targets(centers, radii, sc, sr, S, N, tree.z, tree.R, tree.perm, tree.first, tree.count,
              lists.near_ptr, lists.near_src, lists.leaf_of, lists.near_max, Loc, L, Q, pcap, log_tol,
-             theta, Jp, Jc, Jv, Tp, Tc, Tv, T, V, out, part.mine(N))
-    return part.gather(out)
+             theta, Jp, Jc, Jv, Tp, Tc, Tv, T, V, out, part.mine(nt))
+    return part.gather(out[:nt])

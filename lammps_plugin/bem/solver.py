@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import fmm, spheretree, translate
+from . import fmm, spheretree, translate, wall
 from .partition import RowPartition
 from .gmres import gmres
 from .mesh import degree_from_n_patches, sphere_grid
@@ -111,7 +111,9 @@ class BEMResult:
     nodes; sigma (N,n) total (vacuum-kernel) density; patch_centers (N,n,3) [m];
     patch_areas (N,n) [m^2] (quadrature weights, sum 4 pi a^2); normals (n,3);
     coefficients (N,(L+1)^2) of sigma in real orthonormal Y_lm [C/m^2];
-    iterations; residual (relative, preconditioned); L (degree).
+    iterations; residual (relative, preconditioned); L (degree); wall_force (3,) [N]: the
+    force of the spheres' charges on the wall (the reaction of their image forces; zero
+    without a wall; an applied field's own force on the wall's charges is not included).
     """
 
     forces: np.ndarray
@@ -127,6 +129,7 @@ class BEMResult:
     iterations: int
     residual: float
     L: int
+    wall_force: np.ndarray = None
 
     @property
     def net_charge(self) -> np.ndarray:
@@ -229,12 +232,21 @@ class Solver:
     :mod:`.fmm` (``far_field="fmm"``) or as a treecode (``"tree"``); ``"auto"`` (default):
     the treecode below ``FMM_MIN_N`` spheres, the FMM from there on.  :meth:`rotate_warm_start` turns the
     stored solution with the spheres (the coupling does it for fragments that spun).
+
+    ``wall_kappa``: a plane wall z = ``wall_z`` [m] below the spheres with this dielectric
+    constant (``math.inf``: a grounded conductor; ``None``, the default: no wall), by the
+    images of every sphere's whole density inside the operator (:mod:`.wall`);
+    ``wall_kappa = kappa_0`` has no image and gives the free-space solution.
     """
 
     def __init__(self, radii, charges, kappa_p, kappa_0=1.0, *, n_patches=392, tol=1e-4,
-                 maxiter=600, on_fail="warn", parallel=None, far_field="auto", comm=None):
+                 maxiter=600, on_fail="warn", parallel=None, far_field="auto", comm=None,
+                 wall_z=0.0, wall_kappa=None):
         self.radii, self.charges, self.kappa_p, self.kappa_0, self.tol = _validate_static(
             radii, charges, kappa_p, kappa_0, tol)
+        self.wall_z, self.wall_kappa = wall.validate_wall(wall_z, wall_kappa)
+        #: image factor beta = (kappa_w - kappa_0)/(kappa_w + kappa_0) (0: no wall, no images)
+        self.beta = 0.0 if self.wall_kappa is None else wall.image_factor(self.wall_kappa, self.kappa_0)
         self.L = degree_from_n_patches(n_patches)
         self.grid = sphere_grid(self.L)
         if on_fail not in ("warn", "raise"):
@@ -294,12 +306,20 @@ class Solver:
     # -- main -------------------------------------------------------------------
     def solve(self, centers, external_field=None) -> "BEMResult":
         centers = _validate_centers(centers, self.radii)
+        if self.wall_kappa is not None:
+            wall.check_above(centers, self.radii, self.wall_z)
         if not self._warned_resolution and np.any(self.dk != 0.0):
             gap, i, j = min_relative_gap(centers, self.radii)
+            what = f"spheres {i} and {j} are"
+            if self.beta != 0.0:            # a sphere and its own image: twice its wall gap
+                gw = 2.0 * wall.wall_gaps(centers, self.radii, self.wall_z) / self.radii
+                if gw.min() < gap:
+                    gap, i = float(gw.min()), int(np.argmin(gw))
+                    what = f"sphere {i} and its wall image are"
             if gap < resolution_gap(self.L):
                 L_need = int(np.ceil(RESOLUTION_LIMIT / np.sqrt(max(gap, 1e-12))))
                 warnings.warn(
-                    f"spheres {i} and {j} are {gap:.3g} radii apart, below the ~1 % force-accuracy limit "
+                    f"{what} {gap:.3g} radii apart, below the ~1 % force-accuracy limit "
                     f"{resolution_gap(self.L):.3g} of n_patches = {2 * (self.L + 1) ** 2} (degree {self.L}); "
                     f"n_patches >= {2 * (L_need + 1) ** 2} resolves this gap (warned once per Solver)",
                     BEMResolutionWarning, stacklevel=2)
@@ -308,28 +328,38 @@ class Solver:
             return self._solve_m2l(centers, external_field)
 
     # -- the solve: rotation-based M2L (translate.py) ---------------------------
-    def _local(self, centers, C, Q, tol_f, tree=None):
-        """Local coefficients (N, (Q+1)^2) of the potential of the other spheres on each S_i
-        (far spheres through the cells of ``tree``, a :class:`.spheretree.SphereTree`: by the
-        FMM of :mod:`.fmm`, or by the treecode when ``far_field == "tree"``); under MPI each rank
-        computes its rows (:class:`.partition.RowPartition`) and every rank gets all of them."""
-        B = np.empty((self.N, (Q + 1) ** 2))
+    def _sources(self, centers, C):
+        """The sources of a far-field evaluation: the spheres, then (with a wall) their images
+        (:func:`.wall.with_images`); the targets are always the first N."""
         C = np.ascontiguousarray(C, float)
-        mine = self.part.mine(self.N)
+        if self.beta == 0.0:
+            return centers, self.radii, C
+        return wall.with_images(centers, self.radii, C, self.wall_z, self.beta)
+
+    def _local(self, centers, C, Q, tol_f, tree=None):
+        """Local coefficients (N, (Q+1)^2) of the potential of the other spheres (and of every
+        sphere's wall image) on each S_i (far spheres through the cells of ``tree``, a
+        :class:`.spheretree.SphereTree` over the sources of :meth:`_sources`: by the FMM of
+        :mod:`.fmm`, or by the treecode when ``far_field == "tree"``); under MPI each rank
+        computes its rows (:class:`.partition.RowPartition`) and every rank gets all of them."""
+        N = self.N
+        sc, sr, C = self._sources(centers, C)
+        B = np.empty((len(sc), (Q + 1) ** 2))
+        mine = self.part.mine(N)
         if tree is not None and self._far() == "tree":
             t = tree
             spheretree.m2l_local_tree(
-                centers, self.radii, C, self.L, Q, float(np.log(tol_f)),
+                sc, sr, C, self.L, Q, float(np.log(tol_f)),
                 spheretree.acceptance(self.L, tol_f), t.z, t.R, t.perm, t.first, t.count,
                 t.child0, t.nchild, *translate.sparse_tables(self.L), spheretree.m2m_table(self.L), B, mine)
-            return self.part.gather(B)
+            return self.part.gather(B[:N])
         if tree is not None:
-            return fmm.m2l_local_fmm(centers, self.radii, C, self.L, Q, tol_f, tree,
-                                     self._fmm_lists(tree, tol_f), B, part=self.part)
+            return fmm.m2l_local_fmm(sc, sr, C, self.L, Q, tol_f, tree,
+                                     self._fmm_lists(tree, tol_f), B, part=self.part, n_targets=N)
         kern = translate.m2l_local if self._parallel else translate.m2l_local_serial
-        kern(centers, self.radii, C, self.L, Q, self.L,
+        kern(sc, sr, C, self.L, Q, self.L,
              float(np.log(tol_f)), *translate.sparse_tables(self.L), B, mine)
-        return self.part.gather(B)
+        return self.part.gather(B[:N])
 
     def _far(self):
         """The far-field path this solver takes from tree_min on: "fmm" or "tree"."""
@@ -345,16 +375,18 @@ class Solver:
         return self._lists[key]
 
     def _local_monopoles(self, centers, Q, tol_f, tree=None):
-        B = np.empty((self.N, (Q + 1) ** 2))
+        N = self.N
+        C = np.zeros((N, self.grid.ncoef))
+        C[:, 0] = self.c00
+        sc, sr, C = self._sources(centers, C)
+        B = np.empty((len(sc), (Q + 1) ** 2))
         if tree is not None and self._far() == "fmm":
-            C = np.zeros((self.N, self.grid.ncoef))
-            C[:, 0] = self.c00
-            return fmm.m2l_local_fmm(centers, self.radii, C, self.L, Q, tol_f, tree,
-                                     self._fmm_lists(tree, tol_f), B, pcap=0, part=self.part)
+            return fmm.m2l_local_fmm(sc, sr, C, self.L, Q, tol_f, tree,
+                                     self._fmm_lists(tree, tol_f), B, pcap=0, part=self.part, n_targets=N)
         kern = translate.monopole_local if self._parallel else translate.monopole_local_serial
-        kern(centers, self.radii, self.radii * self.c00, Q, float(np.log(tol_f)),
-             translate.legendre_norms(Q), B, self.part.mine(self.N))
-        return self.part.gather(B)
+        kern(sc, sr, sr * C[:, 0], Q, float(np.log(tol_f)),
+             translate.legendre_norms(Q), B, self.part.mine(N))
+        return self.part.gather(B[:N])
 
     def _solve_m2l(self, centers, external_field):
         g = self.grid
@@ -384,7 +416,11 @@ class Solver:
             return C
 
         coupled = np.any(self.dk != 0.0)
-        tree = spheretree.build_tree(centers, self.radii) if N >= self.tree_min else None
+        if N >= self.tree_min:               # over the sources: the spheres and their images
+            sc, sr, _ = self._sources(centers, np.zeros((N, 1)))
+            tree = spheretree.build_tree(sc, sr)
+        else:
+            tree = None
         self._lists = {}                     # the FMM's interaction lists of this geometry
 
         def local(C, Q, tol_f):
@@ -460,13 +496,16 @@ class Solver:
         for c in range(3):
             F[:, c] = -k0 * a / EPS0 * np.einsum("ik,ik->i", C, Bf @ G[c].T)
             T[:, c] = -k0 * a ** 2 / EPS0 * np.einsum("ik,ik->i", C, Bf[:, :nc] @ Lam[c].T)
+        # the wall's reaction: minus the spheres' forces other than the applied field's (their
+        # mutual forces sum to zero to the field tolerance, so this is the images' part)
+        wall_force = -F.sum(axis=0) if self.beta != 0.0 else np.zeros(3)
         if eext is not None:
             Fx, Tx = forces_and_torques(S * self.wphys, eext.reshape(N, n, 3), g.nodes, a, k0)
             F = F + Fx
             T = T + Tx
         U_self = self.charges ** 2 / (8.0 * np.pi * EPS0 * k0 * self.radii)
-        pc = Bf[:, 0] / np.sqrt(4.0 * np.pi)            # eps0 psi_others at the centres
-        Uint = float(0.5 * np.sum(self.charges * pc) / EPS0) if N > 1 else 0.0
+        pc = Bf[:, 0] / np.sqrt(4.0 * np.pi)            # eps0 psi_others (and images) at the centres
+        Uint = float(0.5 * np.sum(self.charges * pc) / EPS0) if (N > 1 or self.beta != 0.0) else 0.0
         U = float(np.sum(U_self) + Uint)
         sigma_f = self.charges / (4.0 * np.pi * self.radii ** 2)
         return BEMResult(
@@ -474,11 +513,12 @@ class Solver:
             sigma_b=S - sigma_f[:, None], sigma=S,
             patch_centers=X.reshape(N, n, 3), patch_areas=self.wphys.copy(),
             normals=np.asarray(g.nodes), coefficients=C, iterations=int(it),
-            residual=float(res), L=self.L)
+            residual=float(res), L=self.L, wall_force=wall_force)
 
 
 def solve(centers, radii, charges, kappa_p, kappa_0=1.0, *, n_patches=392, tol=1e-4,
           external_field=None, **kwargs) -> BEMResult:
-    """One-shot solve; see :class:`Solver` (kwargs: maxiter, on_fail, parallel)."""
+    """One-shot solve; see :class:`Solver` (kwargs: maxiter, on_fail, parallel, far_field,
+    wall_z, wall_kappa)."""
     return Solver(radii, charges, kappa_p, kappa_0, n_patches=n_patches, tol=tol,
                   **kwargs).solve(centers, external_field=external_field)
