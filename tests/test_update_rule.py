@@ -205,3 +205,28 @@ def test_linear_cost_rule_decides_as_all_pairs():
         else:
             undecided += 1
     assert decided > 50 and undecided > 50 and held > 20
+
+
+def test_wall_counts_motion_to_and_tilt_against_it():
+    """With a wall z_w (issue 23) only translations parallel to it are free: a rigid move
+    along z is the sphere-image pair's stretch, m = 2 dz / (2 (z - z_w - r) + r_p); with an
+    applied field a fragment's turn about z is free, a tilt counts |R e_z - e_z|."""
+    g = np.arange(3) * 2.06 * RP                           # a touching 3 x 3 x 2 block, one fragment
+    x0 = np.array([[a, b, c] for a in g for b in g for c in g[:2]]) + np.array([0, 0, 1.5 * RP])
+    r = np.full(len(x0), RP)                               # (lowest spheres 0.5 r_p above z = 0)
+    lab = fragments(x0, r, RP)
+    assert lab.max() == 0
+    F = np.arange(3 * len(x0), dtype=float).reshape(-1, 3)
+    side = x0 + np.array([7 * RP, -3 * RP, 0.0])
+    np.testing.assert_allclose(held_forces(side, x0, F, r, RP, lab, 1e-3, wall_z=0.0), F, atol=1e-12)
+    down = x0 - np.array([0, 0, 1e-3 * RP])
+    assert held_forces(down, x0, F, r, RP, lab, 1e-3) is not None           # no wall: a translation
+    assert held_forces(down, x0, F, r, RP, lab, 1.01e-3, wall_z=0.0) is not None   # 2e-3/2 = 1e-3 < eps
+    assert held_forces(down, x0, F, r, RP, lab, 0.99e-3, wall_z=0.0) is None
+    spin = (x0 - x0.mean(0)) @ _rot([0, 0, 1], 0.05).T + x0.mean(0)
+    tilt = (x0 - x0.mean(0)) @ _rot([1, 0, 0], 2e-3).T + x0.mean(0) + np.array([0, 0, 5 * RP])
+    assert held_forces(spin, x0, F, r, RP, lab, 1e-3, field=True) is not None
+    assert held_forces(tilt, x0, F, r, RP, lab, 2.1e-3, field=True) is not None     # |R e_z - e_z| = 2e-3
+    assert held_forces(tilt, x0, F, r, RP, lab, 1.9e-3, field=True) is None
+    through = x0 - np.array([0, 0, 0.6 * RP])
+    assert held_forces(through, x0, F, r, RP, lab, 0.1, wall_z=0.0) is None        # reaches the plane
