@@ -52,6 +52,9 @@ from MDAnalysis.analysis.base import AnalysisBase
 from ..constants import EPS0
 from . import clusters, runfolder
 
+#: a particle touches the wall when its centre is within (1 + WALL_TOUCH) r_pc of the plane z = 0
+#: (JKR overlaps are nm: 0.1 um above the plane at the end of a run is a particle held there)
+WALL_TOUCH = 0.01
 DF_MIN_PARTICLES = 30   # a mass-radius fit needs a fragment of many particles ...
 DF_MIN_RANGE = 3.0      # ... and a radius range (R_g + r_pc)/r_pc of at least this factor
 DF_MAX_SE = 0.05        # ... and a straight log N - log s (fits of compact fragments: 0.016-0.038)
@@ -234,6 +237,7 @@ class ImpactStats(AnalysisBase):
         r.n_op.append(n_op)
         self._last = (cols, rows, b)
         self._x_last = self._ts.positions.astype(float)  # by atom index (MDAnalysis sorts by id); m
+        self._k_last = k
 
     def _conclude(self):
         self._fh.close()
@@ -247,7 +251,7 @@ class ImpactStats(AnalysisBase):
         s, v = self.summary, self.folder.variables
         n_agg, n_id, n_op = r.n_agg.tolist(), r.n_id.tolist(), r.n_op.tolist()
         row = {"run": str(self.run_dir)}
-        for k in ("vim", "rot", "seed", "charged", "kappa_p", "charge_seed", "gamma"):
+        for k in ("vim", "rot", "seed", "charged", "kappa_p", "charge_seed", "gamma", "wall_kappa", "efield"):
             row[k] = v.get(k)
         row["t_end_s"] = s.get("physical_time_s", float("nan"))
         row["n_agg"] = n_agg[-1]
@@ -275,6 +279,7 @@ class ImpactStats(AnalysisBase):
         from lammps_plugin.agglomerate import fractal_dimension, radius_of_gyration
 
         row["largest_fragment"] = int((labels == big).sum())
+        row["n_on_wall"], row["v_largest_z"] = self._wall_and_rebound(labels == big)
         row["rg_largest_over_rpc"] = radius_of_gyration(x[labels == big]) / self.rpc
         # mass-radius D_f (Sec. II E) of the largest fragment, where the fit means something
         row["df_largest"] = row["df_largest_se"] = row["df_largest_fit"] = nan
@@ -290,6 +295,21 @@ class ImpactStats(AnalysisBase):
         self.fn_over_fc = fn
         row["fn_over_fc_median"] = float(np.median(fn)) if fn.size else nan
         self._row = row
+
+    def _wall_and_rebound(self, big: np.ndarray) -> tuple[int, float]:
+        """At the last analysed frame: the particles touching the wall plane z = 0 (centre height
+        <= (1 + WALL_TOUCH) r_pc,i), and the largest fragment's centre-of-mass velocity normal to
+        the wall [m/s] (> 0: rebounding; equal density, masses ~ r^3), from atoms.dump's own
+        columns (MDAnalysis shifts positions by the box's lower corner)."""
+        A = self.folder.atoms
+        a = A.rows(self._k_last)
+        a = a[np.argsort(a[:, A.columns.index("id")])]
+        z, r = a[:, A.columns.index("z")], a[:, A.columns.index("radius")]
+        n_wall = int(np.count_nonzero(z <= (1.0 + WALL_TOUCH) * r))
+        if "vz" not in A.columns:
+            return n_wall, float("nan")
+        m = r[big] ** 3
+        return n_wall, float(np.sum(m * a[big, A.columns.index("vz")]) / np.sum(m))
 
     def _uinter(self) -> np.ndarray:
         """Thermo ``v_uinter`` [J] over the whole run (empty if the deck logs none); a log that is
