@@ -349,6 +349,8 @@ class Coupling:
     _hold: object = None       # update_rule.HoldState of the last solve (bem_adapt > 0)
     n_skipped: int = 0
     report_stats: bool = False
+    report_wall: bool = False   # the deck declares ``bem_fwall`` and there is a wall
+    last_wall_force: float = 0.0   # z force of the particles' charges on the wall [N], last update
     _view_key: tuple = ()
     _views: tuple = ()
     _fallback_address: int = 0                 # the ctypes thunk of raw_callback (held_callback)
@@ -414,6 +416,9 @@ class Coupling:
             self.last_energy = energy
             self._set_energy(self.lmp.lmp, self._fix_id_c, energy)
             self.n_updates += 1
+            if self.report_wall:            # the images' reaction: minus the particles' total force
+                self.last_wall_force = -float(np.sum(f[:nlocal, 2]))
+                self.lmp.set_internal_variable("bem_fwall", self.last_wall_force)
         except Exception as exc:
             self._fail(exc, f)
         finally:
@@ -541,6 +546,8 @@ class Coupling:
                                                    st.wall_z if self._beta != 0.0 else None, st.efield != 0.0)
             # per-update stats for thermo, as internal variables the deck declares (BEM solves
             # only: a Coulomb update has no GMRES and takes microseconds)
+            if self.report_wall:
+                self.lmp.set_internal_variable("bem_fwall", self.last_wall_force)
             if self.report_stats and self.mode == "bem":
                 self.lmp.set_internal_variable("bem_iter", float(self.iterations[-1]))
                 self.lmp.set_internal_variable("bem_res", float(self.residuals[-1]))
@@ -605,8 +612,11 @@ class Coupling:
         """Forces (N, 3) [N] and U_inter [J] at sorted-by-id positions ``pos`` [m]."""
         q = self.charges
         if self.mode == "coulomb":
-            return coulomb_forces(pos, q, self.settings.kappa_0, self.settings.wall_z, self._beta)
+            F, U = coulomb_forces(pos, q, self.settings.kappa_0, self.settings.wall_z, self._beta)
+            self.last_wall_force = -float(F[:, 2].sum()) if self._beta != 0.0 else 0.0
+            return F, U
         res = self.solver.solve(pos, external_field=self.settings.external_field)
+        self.last_wall_force = float(res.wall_force[2])
         self.iterations.append(int(res.iterations))
         self.residuals.append(float(res.residual))
         return np.asarray(res.forces, dtype=float), float(res.interaction_energy)
@@ -625,6 +635,7 @@ class Coupling:
             "gmres_residual_max": float(np.max(self.residuals)) if self.residuals else 0.0,
             "bem_settings": self.settings.__dict__,
             "u_inter_last_J": self.last_energy,
+            "wall_force_last_N": self.last_wall_force,
         }
 
     def save_state(self, path):
@@ -741,6 +752,7 @@ def attach(lmp, fix_id: str = "bem", settings: BEMSettings | None = None, ranks=
                                      wall_z=settings.wall_z, wall_kappa=settings.wall_kappa,
                                      comm=coupling.ranks.comm if coupling.ranks is not None else None)
     coupling.report_stats = all(lmp.has_id("variable", v) for v in ("bem_iter", "bem_res", "bem_sec"))
+    coupling.report_wall = settings.wall_kappa is not None and lmp.has_id("variable", "bem_fwall")
     register_raw_callback(lmp, fix_id, coupling)
     return coupling
 

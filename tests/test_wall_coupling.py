@@ -50,6 +50,11 @@ def test_charge_falls_into_its_image_with_energy_conserved(tmp_path):
     ke = 0.5 * m[0] * v[0, 2] ** 2
     assert ke == pytest.approx(q[0] ** 2 / (16 * math.pi * EPS0) * (1 / h - 1 / h0), rel=3e-4)
     assert abs(v[0, 0]) + abs(v[0, 1]) == 0.0
+    # the wall is pulled up by the charge's image force (thermo v_bem_fwall, summary)
+    Fw = q[0] ** 2 / (16 * math.pi * EPS0 * h * h)
+    assert res.summary["wall_force_last_N"] == pytest.approx(Fw, rel=1e-4)
+    from lammps_plugin.postprocess.impact_stats import thermo
+    assert thermo(tmp_path / "run")["v_bem_fwall"][-1] == pytest.approx(Fw, rel=1e-4)
 
 
 def test_injected_forces_are_the_solvers_with_a_dielectric_wall(tmp_path):
