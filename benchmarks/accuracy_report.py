@@ -267,6 +267,58 @@ def octree_rows(quick):
     return rows
 
 
+def wall_rows(quick):
+    """The electrostatic wall (bem/wall.py): a grounded plane against the exact mirror system
+    (the spheres and mirror spheres carrying -q, bem/reference.py; U_wall = U_mirror / 2), one
+    sphere at wall gaps 0.03-2 r_p over the resolution and a 3-sphere cluster; then the cost of
+    the wall in a solve of the 50-particle agglomerate resting 0.03 r_p above the plane."""
+    import bem_benchmark as B
+
+    from lammps_plugin import bem
+    from lammps_plugin.bem.reference import solve_reference
+
+    rows = []
+
+    def mirror(c, q, tol):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return solve_reference(np.concatenate([c, c * [1, 1, -1]]), RP, np.concatenate([q, -q]), 10.0, tol=tol)
+
+    def add(workload, knob, value, c, q, ref, n, dflt):
+        t, r = timed(lambda: bem.solve(c, np.full(len(q), RP), q, 10.0, n_patches=n, tol=1e-8,
+                                       wall_kappa=math.inf), 3)
+        F = ref.forces[:len(q)]
+        rows.append(dict(workload=workload, knob=knob, value=value,
+                         force_err=float(np.abs(r.forces - F).max() / np.abs(F).max()),
+                         u_err=abs(r.interaction_energy - 0.5 * ref.interaction_energy)
+                         / abs(0.5 * ref.interaction_energy), time_s=t, iterations=r.iterations, default=dflt))
+
+    for gap in (0.03, 0.5, 2.0):
+        c, q = np.array([[0.0, 0.0, (1 + gap) * RP]]), np.array([Q0])
+        ref = mirror(c, q, 1e-10)
+        for n in ((200, 392, 800) if quick else (72, 200, 392, 800, 1568)):
+            add(f"1 sphere over a grounded plane, gap {gap:g} rp, κp=10, σ0", "n_patches", n, c, q, ref, n,
+                n == DEFAULT_PATCHES)
+    h = 1.5 * RP
+    c = np.array([[0, 0, h], [2.1 * RP, 0.3 * RP, h + 0.4 * RP], [0.9 * RP, 1.9 * RP, h + 1.5 * RP]])
+    q = Q0 * np.array([1.0, -0.6, 2.0])
+    ref = mirror(c, q, 1e-7)
+    add("3 spheres (σ0, −0.6σ0, 2σ0) over a grounded plane, lowest gap 0.5 rp", "n_patches", 392, c, q, ref, 392, True)
+    x, qq = B.system(50)
+    x = x - [0.0, 0.0, x[:, 2].min() - 1.03 * RP]
+    for label, kw in (("none", None), ("glass, κ_w = 5", 5.0), ("metal (grounded)", math.inf)):
+        S = bem.Solver(np.full(50, RP), qq, 10.0, wall_kappa=kw)
+
+        def run():
+            S._x = None
+            return S.solve(x)
+        t, r = timed(run, 3)
+        rows.append(dict(workload="50-particle agglomerate 0.03 rp above the wall, κp=10, cold solve", knob="wall",
+                         value=label, force_err=float("nan"), u_err=float("nan"), time_s=t,
+                         iterations=r.iterations, default=kw is None))
+    return rows
+
+
 def pareto_plot(rows, path, knob="n_patches"):
     import matplotlib
 
@@ -336,6 +388,17 @@ potential equal direct node sums to 1e-9) and the exact reference solution. `bem
 and `bem.direct_field` (point-charge field sums for users and verification) are kept."""
 
 
+WALL_SECTION = """## Electrostatic wall (images)
+
+A plane wall below the spheres (lammps_plugin/bem/wall.py, docs/wall.md): every sphere's density is
+mirrored with the factor −β, β = (κ_w − κ_0)/(κ_w + κ_0) (1: a grounded conductor), inside the operator.
+Errors: a grounded plane against the exact mirror system (the spheres and mirror spheres of the same
+κ_p carrying −q, solved by the multipole reference; U_inter of the wall = half the mirror system's),
+relative to max |F|; GMRES tol 1e-8. A sphere at wall gap g is 2g from its image, so the resolution
+follows the two-sphere table at twice the gap. The last rows: what the images cost in a cold solve of
+the 50-particle agglomerate resting 0.03 r_p above the wall (default tol 1e-4; no error column)."""
+
+
 def build(out: Path, quick: bool, tables: dict | None = None) -> str:
     """Write accuracy_report.md and its PNGs into ``out``; return the report's text.  ``tables``
     (a dict), if given, receives the rows of every table by name, unformatted (for checks)."""
@@ -355,6 +418,7 @@ def build(out: Path, quick: bool, tables: dict | None = None) -> str:
     pareto_plot(meth_rows, out / "pareto_method.png", knob="method")
     tree_rows = treecode_rows(quick, x50)
     oct_rows = octree_rows(quick)
+    w_rows = wall_rows(quick)
     imp_rows, imp_tmax = impact_resolution_rows(quick)
     ext_text, _ = extreme_cases.report(quick)
     int_rows, int_tmax = interval_rows(quick)
@@ -407,6 +471,7 @@ def build(out: Path, quick: bool, tables: dict | None = None) -> str:
           "Errors: against the same solve pair by pair. Cost against N: `python3 benchmarks/bench_bem_scale.py` "
           "(docs/performance.md).", "",
           fmt_table(oct_rows, cols),
+          WALL_SECTION, "", fmt_table(w_rows, cols),
           "## 50-particle impact: patches per particle (error on the dynamics)", "",
           f"Charged impact (κp = 10, seed 1, v_im = 0.25 m/s, {imp_tmax * 1e6:g} µs window containing the impact, "
           "BEM every 40 steps); error = final positions against the same run at 800 nodes.", "",
@@ -433,7 +498,7 @@ def build(out: Path, quick: bool, tables: dict | None = None) -> str:
     (out / "accuracy_report.md").write_text(text)
     if tables is not None:
         tables.update(resolution=res_rows, tolerance=tol_rows, agglomerate=agg_rows, method=meth_rows,
-                      treecode=tree_rows, octree=oct_rows, impact_resolution=imp_rows, interval=int_rows,
+                      treecode=tree_rows, octree=oct_rows, wall=w_rows, impact_resolution=imp_rows, interval=int_rows,
                       energy=energy_rows)
     return text
 

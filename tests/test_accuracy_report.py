@@ -114,6 +114,9 @@ def test_every_quick_row_is_present(report):
     assert [r["value"] for r in tree] == ["-", "1.00e-02", "1.00e-04"]
     octree = table(report, "Far field of many spheres: octree cells (N ≥ 200)")[1]
     assert [r["value"] for r in octree] == ["pair by pair", "treecode", "FMM"]
+    wall = table(report, "Electrostatic wall (images)")[1]
+    assert [r["value"] for r in wall] == ["200", "392", "800"] * 3 + ["392", "none", "glass, κ_w = 5",
+                                                                      "metal (grounded)"]
     imp = table(report, "50-particle impact: patches per particle (error on the dynamics)")[1]
     assert [r["patches"] for r in imp] == ["72", "392"]
     rules = table(report, "BEM update interval and the adaptive rule (error on the dynamics)")[1]
@@ -210,6 +213,9 @@ def test_dynamics_errors_order_as_claimed(report):
     interval, updates = steps / interval + 1 over the 1 us window (400 steps of dt_C), and the
     adaptive rule (callback every 20 steps) solves at most as often as every 20 steps would."""
     steps = round(1e-6 / DT_C)
+    wall = table(report, "Electrostatic wall (images)")[1]
+    assert [r["value"] for r in wall] == ["200", "392", "800"] * 3 + ["392", "none", "glass, κ_w = 5",
+                                                                      "metal (grounded)"]
     imp = table(report, "50-particle impact: patches per particle (error on the dynamics)")[1]
     dx = [num(r["max Δx / r_p"]) for r in imp]
     assert dx[1] < dx[0] / 3
@@ -284,3 +290,22 @@ def test_extreme_cases_name_their_limits():
     assert all(r["ok"] for r in rows), rows
     assert any("overlap" in r["outcome"] for r in rows)
     assert any("kappa_p must be > 0" in r["outcome"] for r in rows)
+
+
+def test_wall_converges_to_the_mirror_system(report):
+    """A sphere over a grounded plane against the exact mirror pair: spectral convergence at
+    wall gap 0.03 r_p (>= 5x per refinement: it is a pair 0.06 r_p apart; measured 7-21x), the
+    default 392 nodes within 2e-3 there; far gaps at round-off; the cluster within the
+    reference's own convergence (1e-7 in L, measured 9.4e-6); the images cost a finite factor."""
+    rows = table(report, "Electrostatic wall (images)")[1]
+    near = [r for r in rows if "gap 0.03 rp" in r["workload"]]
+    e = [num(r["max force error"]) for r in near]
+    assert all(b < a / 5 for a, b in zip(e, e[1:])), e
+    assert num(next(r for r in near if r["default"])["max force error"]) < 2e-3
+    for r in rows:
+        if "gap 2 rp" in r["workload"] or ("gap 0.5 rp" in r["workload"] and r["value"] != "200"):
+            assert num(r["max force error"]) < 1e-9, r
+    cluster = next(r for r in rows if r["workload"].startswith("3 spheres"))
+    assert num(cluster["max force error"]) < 3e-5 and num(cluster["U_inter error"]) < 1e-6
+    cost = {r["value"]: num(r["time [s]"]) for r in rows if r["knob"] == "wall"}
+    assert all(t > 0 for t in cost.values())
