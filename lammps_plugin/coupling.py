@@ -308,11 +308,13 @@ class BEMSettings:
     def validate(self):
         """The deck's ranges (:mod:`lammps_plugin.deck_ranges`), the one table the runner and the
         sweeps use too."""
-        from .deck_ranges import check
+        from .deck_ranges import DeckError, check
 
         for attr, name in self.DECK_NAMES.items():
             v = getattr(self, attr)
             check(name, "none" if attr == "wall_kappa" and v is None else v)
+        if not math.isfinite(self.wall_z):      # (no shipped deck sets it: the decks' wall is z = 0)
+            raise DeckError(f"wall_z: value {self.wall_z!r} is out of range; allowed: a finite number [m]")
 
     @property
     def beta(self) -> float:

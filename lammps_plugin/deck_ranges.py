@@ -64,11 +64,12 @@ RANGES = {
     "tpack": (lambda x: x >= 0, ">= 0 s"),
     "trelax": (lambda x: x > 0, "> 0 s"),
     "kestop": (lambda x: x > 0, "> 0 J"),
-    "wall_z": (lambda x: True, "a finite number [m]"),
     "efield": (lambda x: True, "a finite number [V/m] (the applied field normal to the wall)"),
 }
 #: the wall's dielectric constant: a word or a number (:func:`wall_kappa_value`)
 WALL_KAPPA = "none (an inert wall), inf (a grounded conductor) or a number > 0 (a dielectric)"
+#: deck variables with their own test (a word or a number): name -> allowed values in words
+SPECIAL = {"wall_kappa": WALL_KAPPA}
 
 
 def wall_kappa_value(raw):

@@ -192,7 +192,7 @@ def prepare(spec: dict, source=None, table=None, retry_failed: bool = False, onl
 
 def _ignore_sigint():
     """Pool workers leave Ctrl-C to the sweep (which stops them), so that none prints a traceback;
-    SIGTERM (the sweep stopping them) ends them at once.  They are forked with both signals
+    SIGTERM (the sweep stopping them) ends them at once.  They are started with both signals
     blocked (:class:`_Deferred` around the pool's start), so that none arrives before this runs."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
@@ -305,8 +305,14 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
             from concurrent.futures import ProcessPoolExecutor, as_completed
             from concurrent.futures.process import BrokenProcessPool
 
+            import multiprocessing
+
+            # fresh interpreters, not forks: a fork of a process whose numba (or BLAS) threads are
+            # running can deadlock in the child on a lock one of them held (it did, under pytest);
+            # the blocked signal mask survives the exec
             with _Deferred():   # the workers start with SIGINT/SIGTERM blocked (see _ignore_sigint)
-                ex = ProcessPoolExecutor(max(1, workers), initializer=_ignore_sigint)
+                ex = ProcessPoolExecutor(max(1, workers), mp_context=multiprocessing.get_context("spawn"),
+                                         initializer=_ignore_sigint)
                 futures = {ex.submit(run_one, deck, str(out), j, rerun_changed): j for j in todo}
             try:
                 for fut in tqdm(as_completed(futures), total=len(todo), desc="runs", disable=not progress):

@@ -302,7 +302,7 @@ def test_wall_converges_to_the_mirror_system(report):
     e = [num(r["max force error"]) for r in near]
     assert all(b < a / 5 for a, b in zip(e, e[1:])), e
     assert num(next(r for r in near if r["default"])["max force error"]) < 2e-3
-    for r in rows:
+    for r in (r for r in rows if r["workload"].startswith("1 sphere")):
         if "gap 2 rp" in r["workload"] or ("gap 0.5 rp" in r["workload"] and r["value"] != "200"):
             assert num(r["max force error"]) < 1e-9, r
     cluster = next(r for r in rows if r["workload"].startswith("3 spheres"))

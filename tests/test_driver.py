@@ -159,18 +159,19 @@ BAD_VALUE = {"E": 0, "bem_adapt": 0.5, "bem_every": 2.5, "charge_seed": -1, "cha
              "muF": -0.1, "np": 0, "npatch": 100, "nu": 0.5, "rho": 0, "rot": 3, "rp": 0, "seed": 0, "sigma0": -1e-6,
              "theta_crit": -1, "tmax": 0, "vim": 0, "vrel": -1, "dump_every": 0, "thermo_every": 1.5, "gap0": -1e-6,
              "settle_window": -2, "d0": 0, "v0": -1, "sigma1": "nan", "sigma2": "inf", "ncoll": 0, "phi0": 0.7,
-             "gload": -1, "tpack": -1, "trelax": 0, "kestop": 0,
-             "target": "floor", "charges": "random", "radii": "big", "contact": "hertz"}
+             "gload": -1, "tpack": -1, "trelax": 0, "kestop": 0, "efield": "inf",
+             "target": "floor", "charges": "random", "radii": "big", "contact": "hertz", "wall_kappa": "metal"}
 
 
 def test_every_deck_variable_is_checked():
     """Each variable of each shipped deck has a range, a list of words, or is a file name."""
+    from lammps_plugin.deck_ranges import SPECIAL
     from lammps_plugin.runner import CHOICES, RANGES, deck_variables
 
     for deck in sorted(INPUTS_DIR.glob("*.lmp")):
-        unchecked = set(deck_variables(deck)) - set(RANGES) - set(CHOICES) - FREE_FORM
+        unchecked = set(deck_variables(deck)) - set(RANGES) - set(CHOICES) - set(SPECIAL) - FREE_FORM
         assert not unchecked, (deck.name, unchecked)
-    assert set(BAD_VALUE) == set(RANGES) | set(CHOICES)
+    assert set(BAD_VALUE) == set(RANGES) | set(CHOICES) | set(SPECIAL)
 
 
 @pytest.mark.parametrize("name", sorted(BAD_VALUE))
