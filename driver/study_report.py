@@ -7,7 +7,8 @@ Reads only what the sweeps committed (never a run folder): ``docs/study/runs.csv
 paper's study, ``inputs/sweeps/paper_study.json``), ``multipoles.csv`` (κ_p = 10 with the
 polarization truncated at L = 1, 2, 5, ``multipoles.json``), ``multipoles_rest.csv`` (the
 agglomerate at rest per model, ``multipoles_rest.json``), ``adapt_check.csv`` (the adaptive
-rule against the fixed 40-step rule, ``adapt_check.json``), the N_agg(t) series in
+rule against the fixed 40-step rule, ``adapt_check.json``), ``wall.csv`` and ``wall_field.csv``
+(the electrostatic wall, ``wall_study.json``, ``wall_field.json``), the N_agg(t) series in
 ``nagg/`` and the final contact forces in ``fn/``.  Writes ``tables.md`` and the figures
 (Figs. 6, 7a, 7b, 9, 11a, 11b and the multipole figures) into ``--out``; missing tables are
 skipped, so it runs on a study in progress (each table says how many runs it holds).
@@ -438,6 +439,67 @@ def adapt_tables(rows) -> list[str]:
 TABLES = ("runs.csv", "multipoles.csv", "multipoles_r23.csv", "multipoles_rest.csv", "adapt_check.csv")
 
 
+WALLS = (("inert", "inert (the paper's)"), ("glass", "glass, κ_w = 5"), ("metal", "grounded metal"))
+
+
+def paired_diff(sel, base_rows, key, ratio=False) -> str:
+    """Paired (same charges and impact point) difference ``key`` − base (or ratio), mean ± SE
+    over the pairs, `*` beyond the 95 % Student-t interval."""
+    base = {_pair(r): float(r[key]) for r in base_rows}
+    d = np.array([(float(r[key]) / base[_pair(r)] if ratio else float(r[key]) - base[_pair(r)])
+                  for r in sel if _pair(r) in base])
+    if not d.size:
+        return "–"
+    sign = "" if ratio else "+"
+    if d.size < 2:
+        return f"{d.mean():{sign}.2f} (1)"
+    se = d.std(ddof=1) / np.sqrt(d.size)
+    star = "*" if abs(d.mean() - (1.0 if ratio else 0.0)) > t95(d.size - 1) * se else ""
+    return f"{d.mean():{sign}.2f} ± {se:.2f} ({d.size}){star}"
+
+
+def wall_tables(rows, field_rows) -> list[str]:
+    """The electrostatic wall's study (issue 23, ``wall_study.json``): per impact velocity and wall,
+    Θ_fr, the particles left on the wall, f_C and the cost, with the paired differences to the inert
+    wall; and the short runs in an applied field (``wall_field.json``)."""
+    if not rows:
+        return []
+    vims = sorted({float(r["vim"]) for r in rows})
+    lines = ["", f"## An electrostatic wall: κ_p = 10 impacts ({len(rows)} runs of 54)", "",
+             "inputs/sweeps/wall_study.json, tmax 85 ms; ± standard error over the runs of a cell; paired: "
+             "runs sharing charges and impact point, difference to the inert wall (cost: ratio), `*` beyond "
+             "the 95 % Student-t interval. Cost: wall time of runs sharing 2 cores with another run (and at "
+             "times the test suite): compare within a row of pairs, not absolutely.", "",
+             "| v_im | wall | runs | Θ_fr | paired ΔΘ_fr | on the wall | paired Δ | f_C,id | f_C,op | largest "
+             "fragment | v_z largest [m/s] | BEM solves | wall time [s] | paired cost ratio |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for v in vims:
+        base = [r for r in rows if float(r["vim"]) == v and r["case"] == "inert"]
+        for case, label in WALLS:
+            sel = [r for r in rows if float(r["vim"]) == v and r["case"] == case]
+            if not sel:
+                continue
+            inert = case == "inert"
+            lines.append(
+                f"| {v:g} | {label} | {len(sel)} | {fmt(*mean_se(sel, 'theta_fr'))} | "
+                f"{'–' if inert else paired_diff(sel, base, 'theta_fr')} | {fmt(*mean_se(sel, 'n_on_wall'), 1)} | "
+                f"{'–' if inert else paired_diff(sel, base, 'n_on_wall')} | {fmt(*mean_se(sel, 'f_C_id'))} | "
+                f"{fmt(*mean_se(sel, 'f_C_op'))} | {fmt(*mean_se(sel, 'largest_fragment'), 1)} | "
+                f"{mean_se(sel, 'v_largest_z')[0]:.1e} | {mean_se(sel, 'n_bem_updates')[0]:.0f} | "
+                f"{mean_se(sel, 'wall_time_s')[0]:.0f} | {'–' if inert else paired_diff(sel, base, 'wall_time_s', True)} |")
+    if field_rows:
+        lines += ["", "### In an applied field normal to a grounded wall (inputs/sweeps/wall_field.json)", "",
+                  "κ_p = 10, 0.2 m/s, impact point 0, charge realization 1, 3 ms; E > 0 pushes positive charges "
+                  "away from the wall.", "",
+                  "| E [V/m] | Θ_fr | N_agg | on the wall | largest fragment | v_z largest [m/s] | BEM solves | "
+                  "wall time [s] |", "|---|---|---|---|---|---|---|---|"]
+        for r in sorted(field_rows, key=lambda r: float(r["efield"])):
+            lines.append(f"| {float(r['efield']):.0e} | {float(r['theta_fr']):.2f} | {r['n_agg']} | {r['n_on_wall']} | "
+                         f"{r['largest_fragment']} | {float(r['v_largest_z']):.2e} | {r['n_bem_updates']} | "
+                         f"{float(r['wall_time_s']):.0f} |")
+    return lines
+
+
 def check_study(out: Path) -> None:
     """Refuse, in one line each (AnalysisError), a ``--out`` that is no study folder: missing, a
     file, holding none of TABLES, a table that is not text, not a results table (no ``name`` and
@@ -524,6 +586,7 @@ def _tables(out: Path) -> list[str]:
         lines += multipole_tables(main_rows, mp, out)
     lines += rest_tables(ok_rows(out / "multipoles_rest.csv"), out)
     lines += adapt_tables(ok_rows(out / "adapt_check.csv"))
+    lines += wall_tables(ok_rows(out / "wall.csv"), ok_rows(out / "wall_field.csv"))
     return lines
 
 

@@ -64,6 +64,9 @@ def test_stats_of_a_real_charged_run(tmp_path):
     assert (s.results.n_id0, s.results.n_op0) == (s.results.n_id[0], s.results.n_op[0])
     # free flight restructures it only slightly: U_inter moves by a few per cent of U0
     assert abs(r["dU_over_U0"]) < 0.2
+    # in flight towards the wall at v_im = 0.25 m/s: nothing on the wall, no rebound
+    assert r["n_on_wall"] == 0
+    assert r["v_largest_z"] == pytest.approx(-0.25, rel=1e-3) and r["v_rebound_largest"] == pytest.approx(-0.25, rel=1e-3)
 
     run_deck(INPUTS / "impact.lmp", {**base, "gap0": 1e-6}, tmp_path / "hit", progress=False)
     s = impact_stats.ImpactStats.from_run(tmp_path / "hit")
@@ -72,3 +75,4 @@ def test_stats_of_a_real_charged_run(tmp_path):
     assert n_agg[0] == 1 and r["n_agg"] == n_agg[-1] > 5 and r["n_agg_max"] == max(n_agg)
     assert r["theta_fr"] == pytest.approx((r["n_agg"] - 1) / 49, rel=1e-12)
     assert r["largest_fragment"] < 50
+    assert 0 < r["n_on_wall"] < 50 and r["v_rebound_largest"] > -0.25        # it reached the wall and stopped

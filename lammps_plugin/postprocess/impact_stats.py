@@ -213,6 +213,7 @@ class ImpactStats(AnalysisBase):
     def _prepare(self):
         r = self.results
         r.steps, r.n_agg, r.n_id, r.n_op = [], [], [], []
+        self._vz = []          # per frame: every particle's v_z [m/s] (the rebound of the largest fragment)
         self._fh = open(self.folder.contacts.path, "rb")
         # the f_C baseline N_0 and the time origin: the run's first frame, whatever is analysed
         b0, _, _ = self._contacts_at(0)
@@ -238,6 +239,8 @@ class ImpactStats(AnalysisBase):
         self._last = (cols, rows, b)
         self._x_last = self._ts.positions.astype(float)  # by atom index (MDAnalysis sorts by id); m
         self._k_last = k
+        if self._ts.has_velocities:    # atoms.dump's vz as written, m/s (MDAnalysis converts nothing here)
+            self._vz.append(self._ts.velocities[:, 2].astype(float))
 
     def _conclude(self):
         self._fh.close()
@@ -280,6 +283,7 @@ class ImpactStats(AnalysisBase):
 
         row["largest_fragment"] = int((labels == big).sum())
         row["n_on_wall"], row["v_largest_z"] = self._wall_and_rebound(labels == big)
+        row["v_rebound_largest"] = self._rebound(labels == big)
         row["rg_largest_over_rpc"] = radius_of_gyration(x[labels == big]) / self.rpc
         # mass-radius D_f (Sec. II E) of the largest fragment, where the fit means something
         row["df_largest"] = row["df_largest_se"] = row["df_largest_fit"] = nan
@@ -310,6 +314,16 @@ class ImpactStats(AnalysisBase):
             return n_wall, float("nan")
         m = r[big] ** 3
         return n_wall, float(np.sum(m * a[big, A.columns.index("vz")]) / np.sum(m))
+
+    def _rebound(self, big: np.ndarray) -> float:
+        """The largest rebound of the final largest fragment: the maximum over the analysed frames
+        of its particles' centre-of-mass velocity normal to the wall [m/s] (<= 0: it never left
+        the wall; equal density, masses ~ r^3)."""
+        if not self._vz or len(self._vz) != len(self.results.steps):
+            return float("nan")
+        m = self.radii[big] ** 3
+        v = np.array(self._vz)[:, big] @ m / m.sum()
+        return float(v.max())
 
     def _uinter(self) -> np.ndarray:
         """Thermo ``v_uinter`` [J] over the whole run (empty if the deck logs none); a log that is
