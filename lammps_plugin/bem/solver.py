@@ -107,7 +107,7 @@ class BEMResult:
     """Output of :func:`solve` / :meth:`Solver.solve` (SI units).
 
     forces (N,3) [N]; torques (N,3) [N m] about each centre; energy [J] (Eq. D1);
-    interaction_energy [J] (Eq. D3); sigma_b (N,n) [C/m^2] = sigma - sigma_f at the
+    interaction_energy [J] (Eq. D3; with a wall it includes the image energy, counted once); sigma_b (N,n) [C/m^2] = sigma - sigma_f at the
     nodes; sigma (N,n) total (vacuum-kernel) density; patch_centers (N,n,3) [m];
     patch_areas (N,n) [m^2] (quadrature weights, sum 4 pi a^2); normals (n,3);
     coefficients (N,(L+1)^2) of sigma in real orthonormal Y_lm [C/m^2];
