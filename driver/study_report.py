@@ -471,7 +471,7 @@ def wall_tables(rows, field_rows) -> list[str]:
              "the 95 % Student-t interval. Cost: wall time of runs sharing 2 cores with another run (and at "
              "times the test suite): compare within a row of pairs, not absolutely.", "",
              "| v_im | wall | runs | Θ_fr | paired ΔΘ_fr | on the wall | paired Δ | f_C,id | f_C,op | largest "
-             "fragment | v_z largest [m/s] | BEM solves | wall time [s] | paired cost ratio |",
+             "fragment | its rebound v_z [m/s] | BEM solves | wall time [s] | paired cost ratio |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for v in vims:
         base = [r for r in rows if float(r["vim"]) == v and r["case"] == "inert"]
@@ -485,13 +485,13 @@ def wall_tables(rows, field_rows) -> list[str]:
                 f"{'–' if inert else paired_diff(sel, base, 'theta_fr')} | {fmt(*mean_se(sel, 'n_on_wall'), 1)} | "
                 f"{'–' if inert else paired_diff(sel, base, 'n_on_wall')} | {fmt(*mean_se(sel, 'f_C_id'))} | "
                 f"{fmt(*mean_se(sel, 'f_C_op'))} | {fmt(*mean_se(sel, 'largest_fragment'), 1)} | "
-                f"{mean_se(sel, 'v_largest_z')[0]:.1e} | {mean_se(sel, 'n_bem_updates')[0]:.0f} | "
+                f"{mean_se(sel, 'v_rebound_largest')[0]:.1e} | {mean_se(sel, 'n_bem_updates')[0]:.0f} | "
                 f"{mean_se(sel, 'wall_time_s')[0]:.0f} | {'–' if inert else paired_diff(sel, base, 'wall_time_s', True)} |")
     if field_rows:
         lines += ["", "### In an applied field normal to a grounded wall (inputs/sweeps/wall_field.json)", "",
                   "κ_p = 10, 0.2 m/s, impact point 0, charge realization 1, 3 ms; E > 0 pushes positive charges "
                   "away from the wall.", "",
-                  "| E [V/m] | Θ_fr | N_agg | on the wall | largest fragment | v_z largest [m/s] | BEM solves | "
+                  "| E [V/m] | Θ_fr | N_agg | on the wall | largest fragment | its v_z at the end [m/s] | BEM solves | "
                   "wall time [s] |", "|---|---|---|---|---|---|---|---|"]
         for r in sorted(field_rows, key=lambda r: float(r["efield"])):
             lines.append(f"| {float(r['efield']):.0e} | {float(r['theta_fr']):.2f} | {r['n_agg']} | {r['n_on_wall']} | "

@@ -200,3 +200,31 @@ def test_only_selects_a_part_of_a_study_and_refuses_typos():
         sweep.select(jobs, full, {"vim": ["0.25"]})
     with pytest.raises(ValueError, match="--only: 'rott' is not an axis of the sweep; allowed: case, charge_seed"):
         sweep.select(jobs, full, {"rott": ["1"]})
+
+
+def test_wall_table_pairs_runs_by_charges_and_impact_point(monkeypatch):
+    """driver/study_report.py's wall table: differences to the inert wall are taken between runs
+    of the same charge realization and impact point (paired), unpaired runs are left out."""
+    import importlib.util
+
+    from conftest import ROOT
+
+    monkeypatch.syspath_prepend(str(ROOT / "driver"))       # its _bootstrap (a no-op in the venv)
+    spec_ = importlib.util.spec_from_file_location("study_report", ROOT / "driver" / "study_report.py")
+    sr = importlib.util.module_from_spec(spec_)
+    spec_.loader.exec_module(sr)
+
+    def row(case, seed, rot, theta, wall):
+        return {"case": case, "vim": "0.2", "charge_seed": str(seed), "rot": str(rot), "theta_fr": str(theta),
+                "n_on_wall": str(wall), "f_C_id": "-0.5", "f_C_op": "-0.2", "largest_fragment": "30",
+                "v_rebound_largest": "1e-4", "n_bem_updates": "7000", "wall_time_s": "800"}
+
+    rows = [row("inert", 1, 0, 0.30, 10), row("inert", 1, 1, 0.40, 12), row("inert", 2, 0, 0.20, 9),
+            row("metal", 1, 0, 0.25, 15), row("metal", 1, 1, 0.31, 16), row("metal", 3, 2, 0.9, 40)]
+    metal = [r for r in rows if r["case"] == "metal"]
+    inert = [r for r in rows if r["case"] == "inert"]
+    # pairs (1, 0) and (1, 1): -0.05 and -0.09 -> -0.07 +- 0.02; (3, 2) has no inert partner
+    assert sr.paired_diff(metal, inert, "theta_fr") == "-0.07 ± 0.02 (2)"
+    assert sr.paired_diff(metal, inert, "n_on_wall") == "+4.50 ± 0.50 (2)"
+    text = "\n".join(sr.wall_tables(rows, []))
+    assert "(6 runs of 54)" in text and "| 0.2 | grounded metal | 3 |" in text
