@@ -15,6 +15,7 @@ from __future__ import annotations
 import fcntl
 import os
 import signal
+import sys
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -199,6 +200,21 @@ def _ignore_sigint():
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
 
 
+def _quiet_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker (if it is not running) with its "leaked semaphore"
+    warning off: a stopped sweep kills its workers, whose pool locks the tracker then removes with
+    a warning that would follow the sweep's one interrupt line (the tracker takes -W options from
+    sys.warnoptions)."""
+    from multiprocessing import resource_tracker
+
+    opt = "ignore:resource_tracker:UserWarning"
+    sys.warnoptions.append(opt)
+    try:
+        resource_tracker.ensure_running()
+    finally:
+        sys.warnoptions.remove(opt)
+
+
 def _stop_pool(ex) -> None:
     """Cancel what has not started and stop the workers (SIGTERM, then SIGKILL after 3 s):
     the runs in flight are discarded (they were in ``.partial`` folders)."""
@@ -310,6 +326,7 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
             # fresh interpreters, not forks: a fork of a process whose numba (or BLAS) threads are
             # running can deadlock in the child on a lock one of them held (it did, under pytest);
             # the blocked signal mask survives the exec
+            _quiet_resource_tracker()
             with _Deferred():   # the workers start with SIGINT/SIGTERM blocked (see _ignore_sigint)
                 ex = ProcessPoolExecutor(max(1, workers), mp_context=multiprocessing.get_context("spawn"),
                                          initializer=_ignore_sigint)
