@@ -417,8 +417,10 @@ class Solver:
 
         coupled = np.any(self.dk != 0.0)
         if N >= self.tree_min:               # over the sources: the spheres and their images
-            sc, sr, _ = self._sources(centers, np.zeros((N, 1)))
-            tree = spheretree.build_tree(sc, sr)
+            imaged = self.beta != 0.0
+            tree = spheretree.build_tree(
+                np.concatenate((centers, wall.mirror(centers, self.wall_z))) if imaged else centers,
+                np.concatenate((self.radii, self.radii)) if imaged else self.radii)
         else:
             tree = None
         self._lists = {}                     # the FMM's interaction lists of this geometry
