@@ -436,7 +436,8 @@ def adapt_tables(rows) -> list[str]:
 
 
 #: the results tables a study folder may hold (each optional, at least one needed)
-TABLES = ("runs.csv", "multipoles.csv", "multipoles_r23.csv", "multipoles_rest.csv", "adapt_check.csv")
+TABLES = ("runs.csv", "multipoles.csv", "multipoles_r23.csv", "multipoles_rest.csv", "adapt_check.csv", "wall.csv",
+          "wall_field.csv")
 
 
 WALLS = (("inert", "inert (the paper's)"), ("glass", "glass, κ_w = 5"), ("metal", "grounded metal"))
