@@ -255,7 +255,7 @@ def octree_rows(quick):
             S.tree_min = tree_min
 
             def run():
-                S._x = None
+                S.set_warm_state(None)
                 return S.solve(x)
             t, res[label] = timed(run, 1)
             r = res[label]
@@ -310,7 +310,7 @@ def wall_rows(quick):
         S = bem.Solver(np.full(50, RP), qq, 10.0, wall_kappa=kw)
 
         def run():
-            S._x = None
+            S.set_warm_state(None)
             return S.solve(x)
         t, r = timed(run, 3)
         rows.append(dict(workload="50-particle agglomerate 0.03 rp above the wall, κp=10, cold solve", knob="wall",

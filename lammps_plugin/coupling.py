@@ -533,7 +533,7 @@ class Coupling:
                 if self.solver is not None:               # start GMRES from the turned solution
                     self.solver.rotate_warm_start(self._hold.R[self._hold.labels])
             order = self._order
-            forces, energy = self.compute(pos)
+            forces, energy = self.compute(pos, ntimestep)
             if not math.isfinite(energy) or not np.all(np.isfinite(forces)):
                 raise FloatingPointError(f"step {ntimestep}: non-finite electrostatic forces")
             scatter_rows(forces, order, f)
@@ -610,14 +610,15 @@ class Coupling:
         attach): the Python wrapper's argument checks cost more than the Coulomb forces."""
         return self.lmp.lib.lammps_fix_external_set_energy_global
 
-    def compute(self, pos: np.ndarray):
-        """Forces (N, 3) [N] and U_inter [J] at sorted-by-id positions ``pos`` [m]."""
+    def compute(self, pos: np.ndarray, step=None):
+        """Forces (N, 3) [N] and U_inter [J] at sorted-by-id positions ``pos`` [m] (``step``: the
+        timestep, the BEM predictor's clock)."""
         q = self.charges
         if self.mode == "coulomb":
             F, U = coulomb_forces(pos, q, self.settings.kappa_0, self.settings.wall_z, self._beta)
             self.last_wall_force = -float(F[:, 2].sum()) if self._beta != 0.0 else 0.0
             return F, U
-        res = self.solver.solve(pos, external_field=self.settings.external_field)
+        res = self.solver.solve(pos, external_field=self.settings.external_field, t=step)
         self.last_wall_force = float(res.wall_force[2])
         self.iterations.append(int(res.iterations))
         self.residuals.append(float(res.residual))
@@ -644,11 +645,12 @@ class Coupling:
         """Charges by id and the last BEM solution (the warm start), for restarts."""
         if self._fallback_address:
             self.publish()
-        warm = getattr(self.solver, "_x", None) if self.solver is not None else None
+        warm = self.solver.warm_state() if self.solver is not None else {"x": np.zeros(0)}
         np.savez(path, ids=self.ids, q=self.charges, n_updates=self.n_updates, n_skipped=self.n_skipped,
                  bem_time_s=self.bem_time_s, iterations=np.asarray(self.iterations, dtype=np.int64),
                  residuals=np.asarray(self.residuals, dtype=float),
-                 warm=np.zeros(0) if warm is None else np.asarray(warm))
+                 warm=warm["x"], warm_dx=warm.get("dx", np.zeros(0)), warm_t=warm.get("t", np.zeros(0)),
+                 warm_ok=warm.get("ok", np.zeros(0)))
 
     def load_state(self, path):
         d = np.load(path)
@@ -657,8 +659,8 @@ class Coupling:
         if "n_skipped" in d:        # the counts of the session(s) before the checkpoint
             self.n_skipped, self.bem_time_s = int(d["n_skipped"]), float(d["bem_time_s"])
             self.iterations, self.residuals = list(d["iterations"]), list(d["residuals"])
-        if self.solver is not None and d["warm"].size:
-            self.solver._x = np.array(d["warm"])
+        if self.solver is not None and d["warm"].size:   # (a state saved before the predictor: none)
+            self.solver.set_warm_state(*(d[k] if k in d else None for k in ("warm", "warm_dx", "warm_t", "warm_ok")))
         if self._fallback_address:
             self.publish()
 

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -82,6 +83,17 @@ TREE_MIN_N = 200
 #: warm updates of packed balls (benchmarks/bench_bem_scale.py, 2 cores), FMM/treecode 1.09 (1,000),
 #: 0.96 (4,000), 0.90 (10,000); side by side in one process 0.94 (300), 1.16 (1,000), 1.15 (2,000)
 FMM_MIN_N = 4000
+
+
+@lru_cache(maxsize=8)
+def _force_operators(L):
+    """CSR copies of the gradient G (3, (L+1)^2, (L+2)^2) and angular Lam (3, (L+1)^2, (L+1)^2)
+    matrices of :mod:`.translate`: ~1 % of their entries are non-zero (degree n couples to n - 1
+    and n only), so the forces cost O(N L^2) instead of O(N L^4)."""
+    from scipy.sparse import csr_matrix
+    G = translate.tables(L)[3]
+    Lam = translate.angular_matrices(L)
+    return tuple(csr_matrix(g) for g in G), tuple(csr_matrix(m) for m in Lam)
 
 
 def resolution_gap(L: int) -> float:
@@ -233,6 +245,17 @@ class Solver:
     the treecode below ``FMM_MIN_N`` spheres, the FMM from there on.  :meth:`rotate_warm_start` turns the
     stored solution with the spheres (the coupling does it for fragments that spun).
 
+    ``predict`` (default True): a warm solve starts GMRES from the previous solution plus
+    its last change, x_k + alpha (x_k - x_k^0) (x_k^0: the start solve k was given, i.e.
+    x_{k-1} turned with the spheres), alpha = (t - t_k) / (t_k - t_{k-1}) (at most 2) when
+    :meth:`solve` is given the configuration's time ``t``, else 1 (an adaptive update rule
+    re-solves after about the same motion each time): a linear predictor in time, as
+    polarizable force fields in MD use.  After each solve it checks itself: the next solve
+    takes the step only if this solution lies closer to the predicted start than to the plain
+    one (a random walk, which no step predicts, keeps the plain warm start).  The stopping test
+    is the same true residual, so only the number of GMRES iterations changes
+    (docs/performance.md).
+
     ``wall_kappa``: a plane wall z = ``wall_z`` [m] below the spheres with this dielectric
     constant (``math.inf``: a grounded conductor; ``None``, the default: no wall), by the
     images of every sphere's whole density inside the operator (:mod:`.wall`);
@@ -241,7 +264,7 @@ class Solver:
 
     def __init__(self, radii, charges, kappa_p, kappa_0=1.0, *, n_patches=392, tol=1e-4,
                  maxiter=600, on_fail="warn", parallel=None, far_field="auto", comm=None,
-                 wall_z=0.0, wall_kappa=None):
+                 wall_z=0.0, wall_kappa=None, predict=True):
         self.radii, self.charges, self.kappa_p, self.kappa_0, self.tol = _validate_static(
             radii, charges, kappa_p, kappa_0, tol)
         self.wall_z, self.wall_kappa = wall.validate_wall(wall_z, wall_kappa)
@@ -264,6 +287,10 @@ class Solver:
         self.c00 = self.sigma0 * np.sqrt(4.0 * np.pi)
         self.wphys = self.radii[:, None] ** 2 * self.grid.weights[None, :]  # (N, n) m^2
         self._x = None  # warm start (N, ncoef-1)
+        self.predict = bool(predict)
+        self._dx = None  # the last solve's change from the start it was given (N, ncoef-1)
+        self._t = (None, None)  # times of the last two solves (t_{k-1}, t_k), when given
+        self._predict_ok = True  # the last solve's check: would its step have helped?
         self._warned_resolution = False
         self.N = N
         # numba-parallel pair kernels only when the work per call (~N^2 pairs) dwarfs the
@@ -295,7 +322,50 @@ class Solver:
         out = np.empty_like(C)
         Jp, Jc, Jv, Tp, Tc, Tv, _ = translate.sparse_tables(self.L)
         translate.rotate_coefficients(C, R, self.L, Jp, Jc, Jv, Tp, Tc, Tv, out)
-        self._x = out[:, 1:]
+        self._x = out[:, 1:].copy()
+        if self._dx is not None:              # the predictor's step turns with its spheres
+            C[:, 1:] = np.asarray(self._dx, float).reshape(self.N, -1)
+            translate.rotate_coefficients(C, R, self.L, Jp, Jc, Jv, Tp, Tc, Tv, out)
+            self._dx = out[:, 1:].copy()
+
+    def warm_state(self) -> dict:
+        """The warm start of the next solve (arrays; empty before the first solve): the last
+        solution ``x``, its change ``dx`` for the predictor, the last two solve times ``t``
+        (NaN: not given).  :meth:`set_warm_state` restores it (restarts resume to the bit)."""
+        def arr(a):
+            return np.zeros(0) if a is None else np.asarray(a, float)
+        return {"x": arr(self._x), "dx": arr(self._dx),
+                "t": np.array([np.nan if v is None else v for v in self._t]),
+                "ok": np.array([self._predict_ok])}
+
+    def set_warm_state(self, x, dx=None, t=None, ok=None) -> None:
+        """Restore :meth:`warm_state`'s arrays (``dx``, ``t``, ``ok`` may be missing)."""
+        shape = (self.N, self.grid.ncoef - 1)
+
+        def arr(a):
+            if a is None or np.size(a) == 0:
+                return None
+            a = np.array(a, float)
+            if a.size != shape[0] * shape[1]:
+                raise ValueError(f"warm state: {a.size} coefficients, this solver has {shape[0] * shape[1]}")
+            return a.reshape(shape)
+        self._x, self._dx = arr(x), arr(dx)
+        if self._x is None:
+            self._dx = None
+        tt = (None, None)
+        if t is not None and np.size(t) == 2:
+            tt = tuple(float(v) if np.isfinite(v) else None for v in np.asarray(t, float))
+        self._t = tt
+        self._predict_ok = True if ok is None or np.size(ok) == 0 else bool(np.asarray(ok).ravel()[0])
+
+    def _alpha(self, t):
+        """The predictor's factor: (t - t_k)/(t_k - t_{k-1}) capped at 2; 1 without times."""
+        if not self.predict or self._dx is None:
+            return 0.0
+        t0, t1 = self._t
+        if t is None or t0 is None or t1 is None or not (t1 > t0) or not (t >= t1):
+            return 1.0
+        return min(2.0, (t - t1) / (t1 - t0))
 
     # -- helpers --------------------------------------------------------------
     def _en(self, e):
@@ -304,8 +374,14 @@ class Solver:
         return np.einsum("ikd,kd->ik", e.reshape(self.N, n, 3), self.grid.nodes)
 
     # -- main -------------------------------------------------------------------
-    def solve(self, centers, external_field=None) -> "BEMResult":
+    def solve(self, centers, external_field=None, t=None) -> "BEMResult":
+        """Solve at ``centers`` (N, 3) [m]; ``t``: the configuration's time (any unit; only
+        the predictor's step uses it, optional)."""
         centers = _validate_centers(centers, self.radii)
+        if t is not None:
+            t = float(t)
+            if not np.isfinite(t):
+                raise ValueError(f"t must be finite, got {t!r}")
         if self.wall_kappa is not None:
             wall.check_above(centers, self.radii, self.wall_z)
         if not self._warned_resolution and np.any(self.dk != 0.0):
@@ -325,7 +401,9 @@ class Solver:
                     BEMResolutionWarning, stacklevel=2)
                 self._warned_resolution = True
         with _blas_serial():
-            return self._solve_m2l(centers, external_field)
+            res = self._solve_m2l(centers, external_field, self._alpha(t), self._predict_ok)
+        self._t = (self._t[1], t) if t is not None else (None, None)
+        return res
 
     # -- the solve: rotation-based M2L (translate.py) ---------------------------
     def _sources(self, centers, C):
@@ -388,7 +466,7 @@ class Solver:
              translate.legendre_norms(Q), B, self.part.mine(N))
         return self.part.gather(B[:N])
 
-    def _solve_m2l(self, centers, external_field):
+    def _solve_m2l(self, centers, external_field, alpha=0.0, use_step=False):
         g = self.grid
         N, nc, L = self.N, g.ncoef, self.L
         X = (centers[:, None, :] + self.radii[:, None, None] * g.nodes[None, :, :]).reshape(-1, 3)
@@ -438,9 +516,13 @@ class Solver:
             bnorm = np.linalg.norm(-scale * (en_coeffs(Bmono) + en_ext))
             if self._x is None:
                 x = np.zeros((N, nc - 1))
+                x_start = None
                 Bf = Bmono
             else:
                 x = np.array(self._x, float).reshape(N, nc - 1)
+                x_start = x.copy()               # the predictor's next step is x - x_start
+                if alpha and use_step:
+                    x = x + alpha * self._dx
                 Bf = local(coeffs(x, True), L + 1, field_tol)
 
             tol_mv = field_tol
@@ -475,7 +557,12 @@ class Solver:
                 warnings.warn(msg, BEMConvergenceWarning, stacklevel=2)
         else:
             x, it, res = np.zeros((N, nc - 1)), 0, 0.0
+            x_start = None
             Bf = self._local_monopoles(centers, L + 1, field_tol, tree)  # sigma_b = 0: monopoles only
+        if x_start is not None and alpha:     # would the step have helped? (decides the next one)
+            dx = x - x_start
+            self._predict_ok = bool(np.linalg.norm(dx - alpha * self._dx) < np.linalg.norm(dx))
+        self._dx = None if x_start is None else x - x_start
         self._x = x.copy()
         C = coeffs(x, True)
         return self._postprocess_m2l(centers, X, C, Bf, eext, it, res)
@@ -484,8 +571,7 @@ class Solver:
         from .forces import forces_and_torques
         g = self.grid
         N, n = self.N, g.n
-        G = translate.tables(self.L)[3]
-        Lam = translate.angular_matrices(self.L)
+        G, Lam = _force_operators(self.L)
         nc = g.ncoef
         S = C @ g.Y.T
         a = self.radii
@@ -495,9 +581,10 @@ class Solver:
         # (u x grad) p, degree-preserving (Lam).  Only degrees <= L of E meet sigma.
         F = np.empty((N, 3))
         T = np.empty((N, 3))
+        BT, BTn = np.ascontiguousarray(Bf.T), np.ascontiguousarray(Bf[:, :nc].T)
         for c in range(3):
-            F[:, c] = -k0 * a / EPS0 * np.einsum("ik,ik->i", C, Bf @ G[c].T)
-            T[:, c] = -k0 * a ** 2 / EPS0 * np.einsum("ik,ik->i", C, Bf[:, :nc] @ Lam[c].T)
+            F[:, c] = -k0 * a / EPS0 * np.einsum("ki,ik->i", G[c] @ BT, C)
+            T[:, c] = -k0 * a ** 2 / EPS0 * np.einsum("ki,ik->i", Lam[c] @ BTn, C)
         # the wall's reaction: minus the spheres' forces other than the applied field's (their
         # mutual forces sum to zero to the field tolerance, so this is the images' part)
         wall_force = -F.sum(axis=0) if self.beta != 0.0 else np.zeros(3)
@@ -521,6 +608,6 @@ class Solver:
 def solve(centers, radii, charges, kappa_p, kappa_0=1.0, *, n_patches=392, tol=1e-4,
           external_field=None, **kwargs) -> BEMResult:
     """One-shot solve; see :class:`Solver` (kwargs: maxiter, on_fail, parallel, far_field,
-    wall_z, wall_kappa)."""
+    wall_z, wall_kappa, predict)."""
     return Solver(radii, charges, kappa_p, kappa_0, n_patches=n_patches, tol=tol,
                   **kwargs).solve(centers, external_field=external_field)
