@@ -74,12 +74,40 @@ def near_pairs(pos: np.ndarray, radii: np.ndarray, gap_max: float) -> tuple[np.n
 
 
 def components(pairs: np.ndarray, n: int) -> np.ndarray:
-    """Connected-component label of each of n spheres linked by ``pairs``."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+    """Connected-component label of each of n spheres linked by ``pairs`` (k, 2), numbered in
+    the order of each component's lowest index (scipy.sparse.csgraph's labels; a union-find,
+    ~100x faster than building the sparse graph for the 50-sphere scenes' every solve)."""
+    return _union_find(np.ascontiguousarray(pairs, np.int64).reshape(-1, 2), int(n))
 
-    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    return connected_components(g, directed=False)[1].astype(np.int64)
+
+@njit(cache=True)
+def _union_find(pairs, n):
+    parent = np.arange(n)
+    for k in range(pairs.shape[0]):
+        a, b = pairs[k, 0], pairs[k, 1]
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        while parent[b] != b:
+            parent[b] = parent[parent[b]]
+            b = parent[b]
+        if a != b:
+            if a < b:
+                parent[b] = a
+            else:
+                parent[a] = b
+    labels = np.empty(n, np.int64)
+    root_label = np.full(n, -1, np.int64)
+    nxt = 0
+    for i in range(n):
+        r = i
+        while parent[r] != r:
+            r = parent[r]
+        if root_label[r] < 0:
+            root_label[r] = nxt
+            nxt += 1
+        labels[i] = root_label[r]
+    return labels
 
 
 def fragments(pos: np.ndarray, radii: np.ndarray, rp: float, link_gap: float = LINK_GAP) -> np.ndarray:

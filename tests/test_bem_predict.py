@@ -42,8 +42,9 @@ def test_prediction_keeps_the_contract_and_cuts_the_iterations():
     plain, pred = run(False), run(True)
     its_plain = sum(r.iterations for r in plain[1:])
     its_pred = sum(r.iterations for r in pred[1:])
-    # measured: 18 -> 5 warm iterations (the plain warm start needs 2 per solve)
-    assert its_pred <= 0.6 * its_plain, (its_plain, its_pred)
+    # measured: 18 -> 10 warm iterations (2 per solve; with the step 0, then 2 after a solve
+    # that took its start: nothing measured to extrapolate)
+    assert its_pred <= 0.7 * its_plain, (its_plain, its_pred)
     for k, r in enumerate(pred):
         assert r.residual <= 1e-4
         ref = T.solve(path(x, k)).forces
@@ -62,6 +63,23 @@ def test_without_times_the_step_is_one_and_predict_false_is_the_plain_warm_start
     assert np.array_equal(ra.forces, rb.forces)
     c = Solver(np.full(len(q), RP), q, 10.0, n_patches=200, predict=False)
     assert c._alpha(5.0) == 0.0 and a._alpha(8.0) == 1.0 and a._alpha(100.0) == 2.0
+
+
+def test_only_a_measured_change_is_extrapolated():
+    """A solve that takes its (predicted) start as it is, with 0 iterations, measured no change:
+    the next one starts plain.  Extrapolating its own step instead fed the step back from solve
+    to solve (growing with alpha up to 2 as the holds lengthen), and the forces wandered within
+    the tolerance: in the paper scene's 0.085 s impact 3x the solves of the plain warm start."""
+    x, q = cluster()
+    S = Solver(np.full(len(q), RP), q, 10.0, n_patches=200)
+    seen = 0
+    for k in range(10):
+        r = S.solve(path(x, k), t=k)
+        if k >= 2 and r.iterations == 0:
+            seen += 1
+            assert S.warm_state()["dx"].size == 0
+            assert S._alpha(k + 1.0) == 0.0
+    assert seen >= 3                                   # measured: 4 of the 8
 
 
 def test_the_warm_state_round_trips_to_the_bit():

@@ -230,3 +230,21 @@ def test_wall_counts_motion_to_and_tilt_against_it():
     assert held_forces(tilt, x0, F, r, RP, lab, 1.9e-3, field=True) is None
     through = x0 - np.array([0, 0, 0.6 * RP])
     assert held_forces(through, x0, F, r, RP, lab, 0.1, wall_z=0.0) is None        # reaches the plane
+
+
+def test_components_are_scipys_connected_components():
+    """The union-find labels equal scipy.sparse.csgraph's (same numbering) on random graphs,
+    self-links and repeated pairs included."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from lammps_plugin.update_rule import components
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        n = int(rng.integers(1, 80))
+        k = int(rng.integers(0, 2 * n))
+        p = rng.integers(0, n, (k, 2))
+        ref = connected_components(coo_matrix((np.ones(k), (p[:, 0], p[:, 1])), shape=(n, n)),
+                                   directed=False)[1]
+        assert np.array_equal(components(p, n), ref)
+    assert np.array_equal(components(np.zeros((0, 2), np.int64), 3), [0, 1, 2])

@@ -77,6 +77,10 @@ class BEMResolutionWarning(RuntimeWarning):
 RESOLUTION_B = 1.9
 RESOLUTION_LIMIT = 2.79  # L sqrt(gap/r) below which the estimate exceeds 1e-2
 
+#: the predictor extrapolates a solve's change only if |x - x_start| > PREDICT_MIN tol |x|: a
+#: smaller one is the solve's own error (Solver, ``predict``)
+PREDICT_MIN = 2.0
+
 #: smallest N for which the far field goes through the octree of spheretree.py
 TREE_MIN_N = 200
 #: smallest N for which far_field="auto" takes the FMM (bem/fmm.py) instead of the treecode:
@@ -250,9 +254,13 @@ class Solver:
     x_{k-1} turned with the spheres), alpha = (t - t_k) / (t_k - t_{k-1}) (at most 2) when
     :meth:`solve` is given the configuration's time ``t``, else 1 (an adaptive update rule
     re-solves after about the same motion each time): a linear predictor in time, as
-    polarizable force fields in MD use.  After each solve it checks itself: the next solve
-    takes the step only if this solution lies closer to the predicted start than to the plain
-    one (a random walk, which no step predicts, keeps the plain warm start).  The stopping test
+    polarizable force fields in MD use.  Only a change that GMRES measured is extrapolated: not
+    after a solve that took its start as it was (0 iterations), nor a change below
+    ``PREDICT_MIN`` tol |x| (the solve's own error, which would otherwise be fed back from
+    solve to solve and make the forces drift within the tolerance).  After each solve it checks
+    itself: the next solve takes the step only if this solution lies closer to the predicted
+    start than to the plain one (a random walk, which no step predicts, keeps the plain warm
+    start).  The stopping test
     is the same true residual, so only the number of GMRES iterations changes
     (docs/performance.md).
 
@@ -469,6 +477,7 @@ class Solver:
     def _solve_m2l(self, centers, external_field, alpha=0.0, use_step=False):
         g = self.grid
         N, nc, L = self.N, g.ncoef, self.L
+        dx_prev = self._dx                   # the predictor's step (alpha = 0: none)
         X = (centers[:, None, :] + self.radii[:, None, None] * g.nodes[None, :, :]).reshape(-1, 3)
         eext = _external_field(external_field, X)
         en_ext = 0.0
@@ -522,7 +531,7 @@ class Solver:
                 x = np.array(self._x, float).reshape(N, nc - 1)
                 x_start = x.copy()               # the predictor's next step is x - x_start
                 if alpha and use_step:
-                    x = x + alpha * self._dx
+                    x = x + alpha * dx_prev
                 Bf = local(coeffs(x, True), L + 1, field_tol)
 
             tol_mv = field_tol
@@ -559,10 +568,15 @@ class Solver:
             x, it, res = np.zeros((N, nc - 1)), 0, 0.0
             x_start = None
             Bf = self._local_monopoles(centers, L + 1, field_tol, tree)  # sigma_b = 0: monopoles only
-        if x_start is not None and alpha:     # would the step have helped? (decides the next one)
+        self._dx = None
+        if x_start is not None and it > 0:    # a change GMRES measured (none when it took the start)
             dx = x - x_start
-            self._predict_ok = bool(np.linalg.norm(dx - alpha * self._dx) < np.linalg.norm(dx))
-        self._dx = None if x_start is None else x - x_start
+            if alpha:                         # would the step have helped? (decides the next one)
+                self._predict_ok = bool(np.linalg.norm(dx - alpha * dx_prev) < np.linalg.norm(dx))
+            # a change at the tolerance's own level is the last solve's error, not motion:
+            # extrapolated, it would be fed back from solve to solve
+            if np.linalg.norm(dx) > PREDICT_MIN * self.tol * np.linalg.norm(x):
+                self._dx = dx
         self._x = x.copy()
         C = coeffs(x, True)
         return self._postprocess_m2l(centers, X, C, Bf, eext, it, res)
