@@ -191,6 +191,24 @@ def prepare(spec: dict, source=None, table=None, retry_failed: bool = False, onl
                 defaults=defaults)
 
 
+def _worker_init(threads: int):
+    """A pool worker: numba threads = this machine's cores / the workers (set before numba is
+    imported: spawned workers import it with their first run), and the signals of _ignore_sigint."""
+    n = max(1, int(threads))
+    os.environ["NUMBA_NUM_THREADS"] = str(n)
+    if "numba" in sys.modules:          # imported already: its pool is sized, use n of it
+        import numba
+        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    _ignore_sigint()
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):   # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
 def _ignore_sigint():
     """Pool workers leave Ctrl-C to the sweep (which stops them), so that none prints a traceback;
     SIGTERM (the sweep stopping them) ends them at once.  They are started with both signals
@@ -329,7 +347,7 @@ def run_sweep(spec: dict, workers: int = 2, scheduler: str | None = None, progre
             _quiet_resource_tracker()
             with _Deferred():   # the workers start with SIGINT/SIGTERM blocked (see _ignore_sigint)
                 ex = ProcessPoolExecutor(max(1, workers), mp_context=multiprocessing.get_context("spawn"),
-                                         initializer=_ignore_sigint)
+                                         initializer=_worker_init, initargs=(_cores() // max(1, workers),))
                 futures = {ex.submit(run_one, deck, str(out), j, rerun_changed): j for j in todo}
             try:
                 for fut in tqdm(as_completed(futures), total=len(todo), desc="runs", disable=not progress):

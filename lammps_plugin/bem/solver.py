@@ -81,6 +81,11 @@ RESOLUTION_LIMIT = 2.79  # L sqrt(gap/r) below which the estimate exceeds 1e-2
 #: smaller one is the solve's own error (Solver, ``predict``)
 PREDICT_MIN = 2.0
 
+#: smallest N whose pair kernels run on numba's threads (``parallel=None``): a warm 50-sphere solve
+#: 32 -> 19 ms on 2 idle cores, 30 spheres 17 -> 10 ms, no gain below ~16 (on busy cores a parallel
+#: region waits for its slowest thread: a sweep gives each worker cores / workers threads)
+PARALLEL_MIN_N = 24
+
 #: smallest N for which the far field goes through the octree of spheretree.py
 TREE_MIN_N = 200
 #: smallest N for which far_field="auto" takes the FMM (bem/fmm.py) instead of the treecode:
@@ -241,8 +246,8 @@ class Solver:
     calls warm-start GMRES from the previous solution (coefficients are in the
     lab frame, so they stay valid as spheres move and rotate).
 
-    ``parallel``: numba-parallel pair kernels (default: only for N > 100, where the
-    work per call dwarfs the parallel start-up).  From ``tree_min`` (= ``TREE_MIN_N``,
+    ``parallel``: numba-parallel pair kernels (default: from ``PARALLEL_MIN_N`` spheres on, when
+    numba has more than one thread).  From ``tree_min`` (= ``TREE_MIN_N``,
     200) spheres on, far spheres enter through the cell multipoles of an octree
     (:mod:`.spheretree`, same truncation tolerance), by the fast multipole method of
     :mod:`.fmm` (``far_field="fmm"``) or as a treecode (``"tree"``); ``"auto"`` (default):
@@ -301,9 +306,12 @@ class Solver:
         self._predict_ok = True  # the last solve's check: would its step have helped?
         self._warned_resolution = False
         self.N = N
-        # numba-parallel pair kernels only when the work per call (~N^2 pairs) dwarfs the
-        # start-up of the parallel region (several ms when the other cores are busy)
-        self._parallel = (N * (N - 1) >= 10000) if parallel is None else bool(parallel)
+        # numba-parallel pair kernels when this process has threads (numba's: the machine's cores;
+        # a sweep's worker gets cores / workers) and the work per call dwarfs the parallel start-up
+        if parallel is None:
+            import numba
+            parallel = numba.get_num_threads() > 1 and N >= PARALLEL_MIN_N
+        self._parallel = bool(parallel)
         # far spheres through cell multipoles (spheretree.py) from this many spheres on:
         # at N = 1000 that is 1.4x faster per evaluation, at N = 50 there is nothing to group
         self.tree_min = TREE_MIN_N
