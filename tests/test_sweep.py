@@ -228,3 +228,21 @@ def test_wall_table_pairs_runs_by_charges_and_impact_point(monkeypatch):
     assert sr.paired_diff(metal, inert, "n_on_wall") == "+4.50 ± 0.50 (2)"
     text = "\n".join(sr.wall_tables(rows, []))
     assert "(6 runs of 54)" in text and "| 0.2 | grounded metal | 3 |" in text
+
+
+def _numba_threads():
+    import numba
+    return numba.get_num_threads()
+
+
+def test_pool_workers_share_the_cores():
+    """A sweep's spawned workers run numba on cores / workers threads (2 workers each with all
+    cores' threads would run 4 threads on 2 cores; a parallel region waits for its slowest)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from lammps_plugin.sweep import _worker_init
+
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_worker_init, initargs=(1,)) as ex:
+        assert ex.submit(_numba_threads).result(timeout=120) == 1

@@ -265,9 +265,8 @@ class Solver:
     solve to solve and make the forces drift within the tolerance).  After each solve it checks
     itself: the next solve takes the step only if this solution lies closer to the predicted
     start than to the plain one (a random walk, which no step predicts, keeps the plain warm
-    start).  The stopping test
-    is the same true residual, so only the number of GMRES iterations changes
-    (docs/performance.md).
+    start).  The stopping test is the same true residual, so only the number of GMRES iterations
+    changes (docs/performance.md).
 
     ``wall_kappa``: a plane wall z = ``wall_z`` [m] below the spheres with this dielectric
     constant (``math.inf``: a grounded conductor; ``None``, the default: no wall), by the
