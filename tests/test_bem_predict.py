@@ -93,8 +93,9 @@ def test_the_warm_state_round_trips_to_the_bit():
     assert np.array_equal(a.solve(path(x, 3), t=3).forces, b.solve(path(x, 3), t=3).forces)
     with pytest.raises(ValueError, match="warm state: 7 coefficients"):
         b.set_warm_state(np.zeros(7))
-    with pytest.raises(ValueError, match="t must be finite"):
-        b.solve(path(x, 4), t=float("nan"))
+    for bad in (float("nan"), "soon", [1.0, 2.0]):
+        with pytest.raises(ValueError, match="t must be a finite number"):
+            b.solve(path(x, 4), t=bad)
 
 
 def test_a_spun_cluster_predicts_in_its_own_frame():

@@ -394,9 +394,12 @@ class Solver:
         the predictor's step uses it, optional)."""
         centers = _validate_centers(centers, self.radii)
         if t is not None:
-            t = float(t)
+            try:
+                t = float(t)
+            except (TypeError, ValueError):
+                raise ValueError(f"t must be a finite number, got {t!r}") from None
             if not np.isfinite(t):
-                raise ValueError(f"t must be finite, got {t!r}")
+                raise ValueError(f"t must be a finite number, got {t!r}")
         if self.wall_kappa is not None:
             wall.check_above(centers, self.radii, self.wall_z)
         if not self._warned_resolution and np.any(self.dk != 0.0):
