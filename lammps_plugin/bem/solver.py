@@ -394,12 +394,7 @@ class Solver:
         the predictor's step uses it, optional)."""
         centers = _validate_centers(centers, self.radii)
         if t is not None:
-            try:
-                t = float(t)
-            except (TypeError, ValueError):
-                raise ValueError(f"t must be a finite number, got {t!r}") from None
-            if not np.isfinite(t):
-                raise ValueError(f"t must be a finite number, got {t!r}")
+            t = wall.finite_number("t", t)
         if self.wall_kappa is not None:
             wall.check_above(centers, self.radii, self.wall_z)
         if not self._warned_resolution and np.any(self.dk != 0.0):

@@ -52,13 +52,18 @@ def validate_wall(wall_z, wall_kappa):
         raise ValueError(f"wall_kappa must be None, a number > 0 or math.inf, got {wall_kappa!r}") from None
     if math.isnan(k) or k <= 0 or k == -math.inf:
         raise ValueError(f"wall_kappa must be None, a number > 0 or math.inf, got {wall_kappa!r}")
+    return finite_number("wall_z", wall_z, " [m]"), k
+
+
+def finite_number(name, v, unit=""):
+    """float(v), or one ValueError naming ``name`` if v is not a finite number."""
     try:
-        z = float(wall_z)
+        x = float(v)
     except (TypeError, ValueError):
-        raise ValueError(f"wall_z must be a finite number [m], got {wall_z!r}") from None
-    if not math.isfinite(z):
-        raise ValueError(f"wall_z must be a finite number [m], got {wall_z!r}")
-    return z, k
+        x = math.nan
+    if not math.isfinite(x):
+        raise ValueError(f"{name} must be a finite number{unit}, got {v!r}")
+    return x
 
 
 def parity(L: int) -> np.ndarray:
