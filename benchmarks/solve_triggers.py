@@ -71,7 +71,15 @@ def main(argv=None):
         p.error(f"{a.run}: no atoms.dump (give a run folder)")
     if not (a.eps > 0 and a.rp > 0 and a.dt > 0 and a.dbl >= 0):
         p.error("--eps, --rp and --dt must be > 0, --dbl >= 0")
-    est, n_frag = estimate(a.run, a.t_from, a.eps, a.rp, a.dt, a.dbl)
+    from lammps_plugin.postprocess.runfolder import AnalysisError
+    try:
+        est, n_frag = estimate(a.run, a.t_from, a.eps, a.rp, a.dt, a.dbl)
+    except AnalysisError as exc:          # a truncated or foreign dump: its one line
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted (nothing written)", file=sys.stderr)
+        return 130
     print(f"{a.run}: from t = {a.t_from:.3g} s, {n_frag} fragments at the end")
     print(f"{'pairs':>34} {'solves forced (estimate)':>26}")
     names = {"inter": "between fragments", "intra": "within fragments", "all": "all pairs",
