@@ -20,7 +20,8 @@ import tempfile
 from pathlib import Path
 
 SOURCE_DIR = Path(__file__).resolve().parent / "contact"
-FLAGS = ["-O3", "-march=native", "-shared", "-fPIC", "-std=c++17", "-DLAMMPS_SMALLBIG", "-DNDEBUG"]
+FLAGS = ["-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math", "-shared", "-fPIC", "-std=c++17",
+         "-DLAMMPS_SMALLBIG", "-DNDEBUG"]
 #: the plugin's styles (what ``plugin load`` registers)
 STYLES = (("pair", "marshall"), ("fix", "wall/marshall"), ("fix", "MARSHALL/HISTORY"))
 

@@ -467,3 +467,33 @@ def test_unknown_contact_model_is_refused(tmp_path):
 
     with pytest.raises(DeckError, match="contact: value 'hertz' is not allowed; allowed: marshall, lammps"):
         run_deck(INPUTS_DIR / "impact.lmp", {"contact": "hertz", "tmax": 1e-7}, tmp_path, progress=False)
+
+
+@pytest.mark.parametrize("vrand", [0.05, 2.0])
+def test_the_simd_batch_is_the_scalar_law(vrand):
+    """A step's adhesive contacts are evaluated in SIMD lanes (marshall_lanes.h), a setup's
+    (`run 0`) by the scalar law of marshall_law.h.  With positions and velocities held (no
+    integrator), a step leaves the forces and torques of its updated histories; `run 0`
+    recomputes them from the same positions, velocities and stored histories with the scalar
+    law: they agree to round-off (1e-15 of the largest, measured; bound 1e-12).  The bed
+    (benchmarks/contact_bed.lmp, 256 spheres on the wall) was first shaken for 400 steps at
+    `vrand` per velocity component: contacts in every regime, made and broken at 2 m/s."""
+    from lammps_plugin import contact_plugin, new_lammps
+
+    L = new_lammps()
+    try:
+        for k, v in dict(plugin=contact_plugin.plugin_path(), nx=8, nz=4, vrand=vrand, steps=400,
+                         inputs=INPUTS_DIR).items():
+            L.command(f"variable {k} index {v}")
+        L.file(str(INPUTS_DIR.parent / "benchmarks" / "contact_bed.lmp"))
+        L.command("unfix nve")
+        L.command("run 1 post no")
+        n = L.extract_global("nlocal")
+        step = [np.array(L.numpy.extract_atom(q)[:n]) for q in ("f", "torque")]
+        L.command("run 0 post no")
+        setup = [np.array(L.numpy.extract_atom(q)[:n]) for q in ("f", "torque")]
+    finally:
+        L.close()
+    for a, b in zip(step, setup):
+        assert np.abs(a).max() > 0
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(a).max()

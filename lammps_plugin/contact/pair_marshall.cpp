@@ -2,6 +2,7 @@
    See pair_marshall.h and docs/pair_marshall.md. */
 
 #include "pair_marshall.h"
+#include "marshall_lanes.h"
 
 #include "atom.h"
 #include "comm.h"
@@ -43,6 +44,7 @@ PairMarshall::PairMarshall(LAMMPS *lmp) : Pair(lmp)
   pp_param = nullptr;
   maxrad = nullptr;
   hist = nullptr;
+  lanes = new Lanes;
   if (modify->get_fix_by_id(DUMMY_ID) || modify->get_fix_by_id(HISTORY_ID))
     error->all(FLERR, "pair marshall: one instance only (also inside pair hybrid)");
   // placeholder, replaced by the history fix in init_style(): the history fix then sits at
@@ -54,6 +56,7 @@ PairMarshall::PairMarshall(LAMMPS *lmp) : Pair(lmp)
 PairMarshall::~PairMarshall()
 {
   delete[] svector;
+  delete lanes;
   if (modify) {
     if (modify->get_fix_by_id(HISTORY_ID)) modify->delete_fix(HISTORY_ID);
     if (modify->get_fix_by_id(DUMMY_ID)) modify->delete_fix(DUMMY_ID);
@@ -245,6 +248,10 @@ double PairMarshall::init_one(int i, int j)
   return cut;
 }
 
+/* Each live adhesive contact goes into a batch (Lanes, marshall_lanes.h) evaluated in SIMD
+   lanes when full; a Hertz contact (gamma = 0), a step without history update (setup) and a
+   lane the batch marks `redo` take the scalar law contact().  A batch is evaluated when full
+   and at the end: forces are added in the order of the neighbour list within each path. */
 void PairMarshall::compute(int eflag, int vflag)
 {
   FlushDenormals guard;    // denormals are zero in here, and only in here (marshall_law.h)
@@ -265,6 +272,55 @@ void PairMarshall::compute(int eflag, int vflag)
   int **firstneigh = list->firstneigh;
   int **firstflag = hist->firstflag;
   double **firstvalue = hist->firstvalue;
+
+  // force fa on a, -fa on b, torques ta, tb
+  auto apply = [&](int a, int b, const double *fa, const double *ta, const double *tb, const double *del) {
+    if (newton_pair || a < nlocal) {
+      f[a][0] += fa[0];
+      f[a][1] += fa[1];
+      f[a][2] += fa[2];
+      torque[a][0] += ta[0];
+      torque[a][1] += ta[1];
+      torque[a][2] += ta[2];
+    }
+    if (newton_pair || b < nlocal) {
+      f[b][0] -= fa[0];
+      f[b][1] -= fa[1];
+      f[b][2] -= fa[2];
+      torque[b][0] += tb[0];
+      torque[b][1] += tb[1];
+      torque[b][2] += tb[2];
+    }
+    if (evflag) ev_tally_xyz(a, b, nlocal, newton_pair, 0.0, 0.0, fa[0], fa[1], fa[2], del[0], del[1], del[2]);
+  };
+
+  Lanes &L = *lanes;
+  int la[LANES_MAX], lb[LANES_MAX];
+  double *lh[LANES_MAX];
+  const Material *lm[LANES_MAX];
+  double ldel[LANES_MAX][3];
+  int nl = 0;
+  auto flush = [&]() {
+    if (!nl) return;
+    const int padded = (nl + LANE_PAD - 1) / LANE_PAD * LANE_PAD;
+    L.pad(nl - 1, padded);
+    lanes_contact(L, padded, dt);
+    for (int l = 0; l < nl; l++) {
+      double fa[3], ta[3], tb[3];
+      if (L.redo[l] != 0.0) {
+        const double nvec[3] = {L.n0[l], L.n1[l], L.n2[l]}, vrel[3] = {L.v0[l], L.v1[l], L.v2[l]};
+        contact(*lm[l], nvec, L.delta[l], vrel, L.ra[l], L.rb[l], omega[la[l]], omega[lb[l]], dt, true, lh[l],
+                fa, ta, tb);
+      } else {
+        fa[0] = L.fa0[l]; fa[1] = L.fa1[l]; fa[2] = L.fa2[l];
+        ta[0] = L.ta0[l]; ta[1] = L.ta1[l]; ta[2] = L.ta2[l];
+        tb[0] = L.tb0[l]; tb[1] = L.tb1[l]; tb[2] = L.tb2[l];
+        L.store_history(l, lh[l]);
+      }
+      apply(la[l], lb[l], fa, ta, tb, ldel[l]);
+    }
+    nl = 0;
+  };
 
   for (int ii = 0; ii < inum; ii++) {
     const int i = ilist[ii];
@@ -300,31 +356,33 @@ void PairMarshall::compute(int eflag, int vflag)
       const double nvec[3] = {del[0] * rinv, del[1] * rinv, del[2] * rinv};
       const double delta = radsum - r;
       const double vrel[3] = {v[a][0] - v[b][0], v[a][1] - v[b][1], v[a][2] - v[b][2]};
+      const double ra = radius[a] - 0.5 * delta, rb = radius[b] - 0.5 * delta;
+      if (update_history && h[H_FC] > 0.0) {
+        if (delta * h[H_CINV] < -1.0 / SIX13) {    // released: delta < -delta_C (as contact())
+          touch[jj] = 0;
+          continue;
+        }
+        L.load(nl, mat[ita][itb], nvec, delta, vrel, ra, rb, omega[a], omega[b], h);
+        la[nl] = a;
+        lb[nl] = b;
+        lh[nl] = h;
+        lm[nl] = &mat[ita][itb];
+        ldel[nl][0] = del[0];
+        ldel[nl][1] = del[1];
+        ldel[nl][2] = del[2];
+        if (++nl == LANES_MAX) flush();
+        continue;
+      }
       double fa[3], ta[3], tb[3];
-      if (!contact(mat[ita][itb], nvec, delta, vrel, radius[a] - 0.5 * delta, radius[b] - 0.5 * delta,
-                   omega[a], omega[b], dt, update_history, h, fa, ta, tb)) {
+      if (!contact(mat[ita][itb], nvec, delta, vrel, ra, rb, omega[a], omega[b], dt, update_history, h, fa, ta,
+                   tb)) {
         touch[jj] = 0;    // released
         continue;
       }
-      if (newton_pair || a < nlocal) {
-        f[a][0] += fa[0];
-        f[a][1] += fa[1];
-        f[a][2] += fa[2];
-        torque[a][0] += ta[0];
-        torque[a][1] += ta[1];
-        torque[a][2] += ta[2];
-      }
-      if (newton_pair || b < nlocal) {
-        f[b][0] -= fa[0];
-        f[b][1] -= fa[1];
-        f[b][2] -= fa[2];
-        torque[b][0] += tb[0];
-        torque[b][1] += tb[1];
-        torque[b][2] += tb[2];
-      }
-      if (evflag) ev_tally_xyz(a, b, nlocal, newton_pair, 0.0, 0.0, fa[0], fa[1], fa[2], del[0], del[1], del[2]);
+      apply(a, b, fa, ta, tb, del);
     }
   }
+  flush();
 }
 
 /* history of the pair (i,j) beside the neighbor list, nullptr if they are not in contact */

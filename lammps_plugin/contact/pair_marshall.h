@@ -17,6 +17,10 @@ PairStyle(marshall,PairMarshall);
 #include "marshall_law.h"
 #include "pair.h"
 
+namespace MarshallLaw {
+struct Lanes;
+}
+
 namespace LAMMPS_NS {
 
 class PairMarshall : public Pair {
@@ -54,6 +58,7 @@ class PairMarshall : public Pair {
   double *maxrad;                    // largest radius per type [m]
   double **dcmax;                    // largest pull-off distance delta_C per type pair [m]
   class FixMarshallHistory *hist;
+  MarshallLaw::Lanes *lanes;         // the batch of contacts evaluated in SIMD lanes
   const double *find_history(int i, int j) const;
 
   void allocate();
