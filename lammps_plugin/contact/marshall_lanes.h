@@ -37,10 +37,11 @@ static constexpr int LANE_PAD = 8;        // batch rounded up to this (AVX-512 w
 static constexpr int NEWTON_STEPS = 3;    // warm-started: 2-3 reach 7e-7 s in a packed bed
 
 struct alignas(64) Lanes {
-  // inputs: unit normal from b to a, overlap [m], v_a - v_b [m/s], centre-to-contact-plane
-  // distances [m], angular velocities [rad/s]
-  double n0[LANES_MAX], n1[LANES_MAX], n2[LANES_MAX], delta[LANES_MAX];
-  double v0[LANES_MAX], v1[LANES_MAX], v2[LANES_MAX], ra[LANES_MAX], rb[LANES_MAX];
+  // inputs: x_a - x_b [m], its square [m^2], r_a + r_b, r_a, r_b [m], v_a - v_b [m/s],
+  // angular velocities [rad/s]
+  double d0[LANES_MAX], d1[LANES_MAX], d2[LANES_MAX], rsq[LANES_MAX];
+  double radsum[LANES_MAX], rada[LANES_MAX], radb[LANES_MAX];
+  double v0[LANES_MAX], v1[LANES_MAX], v2[LANES_MAX];
   double wa0[LANES_MAX], wa1[LANES_MAX], wa2[LANES_MAX], wb0[LANES_MAX], wb1[LANES_MAX], wb2[LANES_MAX];
   // history (in and out): xi_T [m], xi_R [m], twist [rad], sqrt(a/a0)
   double xt0[LANES_MAX], xt1[LANES_MAX], xt2[LANES_MAX], xr0[LANES_MAX], xr1[LANES_MAX], xr2[LANES_MAX];
@@ -48,17 +49,23 @@ struct alignas(64) Lanes {
   // history constants (marshall_law.h H_FC ... H_RINV) and the pair's material
   double FC[LANES_MAX], a0[LANES_MAX], cinv[LANES_MAX], eta0[LANES_MAX], R[LANES_MAX], Rinv[LANES_MAX];
   double G[LANES_MAX], mu[LANES_MAX], theta[LANES_MAX], rt[LANES_MAX], rr[LANES_MAX];
-  // outputs: force on a [N], torques on a and b [N m]; redo = 1: take the scalar law
+  // outputs: the contact's geometry as contact() takes it (unit normal from b to a, overlap,
+  // centre-to-contact-plane distances [m]), force on a [N], torques on a and b [N m];
+  // gone = 1: released (delta < -delta_C), redo = 1: evaluate with contact()
+  double n0[LANES_MAX], n1[LANES_MAX], n2[LANES_MAX], delta[LANES_MAX], ra[LANES_MAX], rb[LANES_MAX];
   double fa0[LANES_MAX], fa1[LANES_MAX], fa2[LANES_MAX];
   double ta0[LANES_MAX], ta1[LANES_MAX], ta2[LANES_MAX], tb0[LANES_MAX], tb1[LANES_MAX], tb2[LANES_MAX];
+  double gone[LANES_MAX];
   double redo[LANES_MAX];
 
-  // lane l from contact() arguments and the history h (NHIST doubles) of a JKR contact
-  inline void load(int l, const Material &m, const double *n, double dlt, const double *vrel, double ra_,
-                   double rb_, const double *wa, const double *wb, const double *h)
+  // lane l: the pair's separation del = x_a - x_b, rsq = |del|^2, radii, v_a - v_b, spins,
+  // and the history h (NHIST doubles) of a JKR contact
+  inline void load(int l, const Material &m, const double *del, double rsq_, double ra_, double rb_,
+                   const double *vrel, const double *wa, const double *wb, const double *h)
   {
-    n0[l] = n[0]; n1[l] = n[1]; n2[l] = n[2]; delta[l] = dlt;
-    v0[l] = vrel[0]; v1[l] = vrel[1]; v2[l] = vrel[2]; ra[l] = ra_; rb[l] = rb_;
+    d0[l] = del[0]; d1[l] = del[1]; d2[l] = del[2]; rsq[l] = rsq_;
+    radsum[l] = ra_ + rb_; rada[l] = ra_; radb[l] = rb_;
+    v0[l] = vrel[0]; v1[l] = vrel[1]; v2[l] = vrel[2];
     wa0[l] = wa[0]; wa1[l] = wa[1]; wa2[l] = wa[2]; wb0[l] = wb[0]; wb1[l] = wb[1]; wb2[l] = wb[2];
     xt0[l] = h[H_XIT]; xt1[l] = h[H_XIT + 1]; xt2[l] = h[H_XIT + 2];
     xr0[l] = h[H_XIR]; xr1[l] = h[H_XIR + 1]; xr2[l] = h[H_XIR + 2];
@@ -71,8 +78,8 @@ struct alignas(64) Lanes {
   // copies of lane `from` into lanes [from + 1, to): the padding
   inline void pad(int from, int to)
   {
-    double *cols[] = {n0, n1, n2, delta, v0, v1, v2, ra, rb, wa0, wa1, wa2, wb0, wb1, wb2, xt0, xt1, xt2,
-                      xr0, xr1, xr2, tw, s, FC, a0, cinv, eta0, R, Rinv, G, mu, theta, rt, rr};
+    double *cols[] = {d0, d1, d2, rsq, radsum, rada, radb, v0, v1, v2, wa0, wa1, wa2, wb0, wb1, wb2, xt0,
+                      xt1, xt2, xr0, xr1, xr2, tw, s, FC, a0, cinv, eta0, R, Rinv, G, mu, theta, rt, rr};
     for (double *c : cols)
       for (int l = from + 1; l < to; l++) c[l] = c[from];
   }
@@ -134,15 +141,30 @@ inline void lane_rotate(vd &x0, vd &x1, vd &x2, vd n0, vd n1, vd n2)
 }
 
 /* contact() of marshall_law.h with update = true on lanes [0, count), count a multiple of
-   LANE_PAD; every lane a live JKR contact (FC > 0, delta >= -delta_C).  Writes the forces
-   and torques, the updated history, and redo (1: evaluate this contact with contact()). */
+   LANE_PAD; every lane a JKR contact (FC > 0).  Writes its geometry, whether it is released
+   (gone), the forces and torques, the updated history, and redo (1: evaluate this contact
+   with contact()); a released lane's other outputs are finite and meaningless. */
 inline void lanes_contact(Lanes &L, int count, double dt)
 {
   static_assert(LANE_PAD % LANE_W == 0 && LANES_MAX % LANE_PAD == 0, "lane widths");
   const vd one = vsplat(1.0), zero = vsplat(0.0);
   for (int l = 0; l < count; l += LANE_W) {
+    // geometry, as pair marshall's scalar path computes it
+    const vd r = vsqrt(vload(L.rsq + l));
+    const vd rinv = one / r;
+    const vd n0 = vload(L.d0 + l) * rinv, n1 = vload(L.d1 + l) * rinv, n2 = vload(L.d2 + l) * rinv;
+    const vd delta = vload(L.radsum + l) - r;
+    const vd ra = vload(L.rada + l) - 0.5 * delta, rb = vload(L.radb + l) - 0.5 * delta;
+    vstore(L.n0 + l, n0);
+    vstore(L.n1 + l, n1);
+    vstore(L.n2 + l, n2);
+    vstore(L.delta + l, delta);
+    vstore(L.ra + l, ra);
+    vstore(L.rb + l, rb);
+
     // JKR inversion, Eq. (A1): 2 s^4 - 4/3 s = c, s = sqrt(a/a0), from the last step's s
-    const vd c = vload(L.delta + l) * vload(L.cinv + l);
+    const vd c = delta * vload(L.cinv + l);
+    vstore(L.gone + l, c < -1.0 / SIX13 ? one : zero);    // released: delta < -delta_C
     const vd s_in = vload(L.s + l);
     const vd guess = vsqrt(vsqrt((c > 0.0 ? c : zero) * 0.5 + 1.0)) + 0.5;
     vd s = s_in > S_MIN * 1.0000001 ? s_in : guess;
@@ -166,13 +188,11 @@ inline void lanes_contact(Lanes &L, int count, double dt)
     const vd a = ahat * vload(L.a0 + l);
     const vd Fne = 4.0 * FC * (ahat * ahat * ahat - ahat * s);
     const vd etaN = vload(L.eta0 + l) * s;
-    const vd n0 = vload(L.n0 + l), n1 = vload(L.n1 + l), n2 = vload(L.n2 + l);
     const vd vr0 = vload(L.v0 + l), vr1 = vload(L.v1 + l), vr2 = vload(L.v2 + l);
     const vd vn = vr0 * n0 + vr1 * n1 + vr2 * n2;
     const vd Fn = Fne - etaN * vn;
 
     // sliding
-    const vd ra = vload(L.ra + l), rb = vload(L.rb + l);
     const vd wa0 = vload(L.wa0 + l), wa1 = vload(L.wa1 + l), wa2 = vload(L.wa2 + l);
     const vd wb0 = vload(L.wb0 + l), wb1 = vload(L.wb1 + l), wb2 = vload(L.wb2 + l);
     const vd ws0 = ra * wa0 + rb * wb0, ws1 = ra * wa1 + rb * wb1, ws2 = ra * wa2 + rb * wb2;

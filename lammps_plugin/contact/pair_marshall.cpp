@@ -298,7 +298,7 @@ void PairMarshall::compute(int eflag, int vflag)
   int la[LANES_MAX], lb[LANES_MAX];
   double *lh[LANES_MAX];
   const Material *lm[LANES_MAX];
-  double ldel[LANES_MAX][3];
+  int *ltouch[LANES_MAX];
   int nl = 0;
   auto flush = [&]() {
     if (!nl) return;
@@ -306,6 +306,10 @@ void PairMarshall::compute(int eflag, int vflag)
     L.pad(nl - 1, padded);
     lanes_contact(L, padded, dt);
     for (int l = 0; l < nl; l++) {
+      if (L.gone[l] != 0.0) {    // released
+        *ltouch[l] = 0;
+        continue;
+      }
       double fa[3], ta[3], tb[3];
       if (L.redo[l] != 0.0) {
         const double nvec[3] = {L.n0[l], L.n1[l], L.n2[l]}, vrel[3] = {L.v0[l], L.v1[l], L.v2[l]};
@@ -317,7 +321,8 @@ void PairMarshall::compute(int eflag, int vflag)
         tb[0] = L.tb0[l]; tb[1] = L.tb1[l]; tb[2] = L.tb2[l];
         L.store_history(l, lh[l]);
       }
-      apply(la[l], lb[l], fa, ta, tb, ldel[l]);
+      const double del[3] = {L.d0[l], L.d1[l], L.d2[l]};
+      apply(la[l], lb[l], fa, ta, tb, del);
     }
     nl = 0;
   };
@@ -351,28 +356,22 @@ void PairMarshall::compute(int eflag, int vflag)
                      rmass[a] * rmass[b] / (rmass[a] + rmass[b]), h);
         touch[jj] = 1;
       }
-      const double r = std::sqrt(rsq);
-      const double rinv = 1.0 / r;
-      const double nvec[3] = {del[0] * rinv, del[1] * rinv, del[2] * rinv};
-      const double delta = radsum - r;
       const double vrel[3] = {v[a][0] - v[b][0], v[a][1] - v[b][1], v[a][2] - v[b][2]};
-      const double ra = radius[a] - 0.5 * delta, rb = radius[b] - 0.5 * delta;
       if (update_history && h[H_FC] > 0.0) {
-        if (delta * h[H_CINV] < -1.0 / SIX13) {    // released: delta < -delta_C (as contact())
-          touch[jj] = 0;
-          continue;
-        }
-        L.load(nl, mat[ita][itb], nvec, delta, vrel, ra, rb, omega[a], omega[b], h);
+        L.load(nl, mat[ita][itb], del, rsq, radius[a], radius[b], vrel, omega[a], omega[b], h);
         la[nl] = a;
         lb[nl] = b;
         lh[nl] = h;
         lm[nl] = &mat[ita][itb];
-        ldel[nl][0] = del[0];
-        ldel[nl][1] = del[1];
-        ldel[nl][2] = del[2];
+        ltouch[nl] = touch + jj;
         if (++nl == LANES_MAX) flush();
         continue;
       }
+      const double r = std::sqrt(rsq);
+      const double rinv = 1.0 / r;
+      const double nvec[3] = {del[0] * rinv, del[1] * rinv, del[2] * rinv};
+      const double delta = radsum - r;
+      const double ra = radius[a] - 0.5 * delta, rb = radius[b] - 0.5 * delta;
       double fa[3], ta[3], tb[3];
       if (!contact(mat[ita][itb], nvec, delta, vrel, ra, rb, omega[a], omega[b], dt, update_history, h, fa, ta,
                    tb)) {
