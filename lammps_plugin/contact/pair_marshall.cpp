@@ -478,10 +478,10 @@ void PairMarshall::read_restart(FILE *fp)
   }
 }
 
-/* the pair's own tables [bytes]; the histories are counted by their fix */
+/* the pair's own tables and its batch of lanes [bytes]; the histories are counted by their fix */
 double PairMarshall::memory_usage()
 {
   const double n1 = atom->ntypes + 1;
   return n1 * n1 * (3 * sizeof(double) + sizeof(int) + NPARAM * sizeof(double) + sizeof(Material)) +
-      n1 * (NPARAM * sizeof(double) + sizeof(int) + sizeof(double));
+      n1 * (NPARAM * sizeof(double) + sizeof(int) + sizeof(double)) + sizeof(Lanes);
 }
