@@ -1,8 +1,9 @@
 /* The Marshall-Li contact law of marshall_law.h, evaluated for a batch of adhesive (JKR)
    contacts at once in SIMD lanes: pair_style marshall's compute() collects its live
-   contacts into a structure of arrays (Lanes), evaluates them with lanes_contact() -- one
-   loop over the batch that the compiler vectorizes (#pragma omp simd, -fopenmp-simd; the
-   branches of the scalar law are selects) -- and writes forces and histories back.
+   contacts into a structure of arrays (Lanes), evaluates them with lanes_contact() -- LANE_W
+   contacts at a time in GCC/Clang vector types (AVX2: 4 doubles), the branches of the scalar
+   law as selects -- and writes forces and histories back.  (GCC 12 does not auto-vectorize
+   the same loop written on scalars, `#pragma omp simd` or not.)
 
    The equations are those of MarshallLaw::contact() (Ruan & Li, PRE 106, 034905 (2022),
    App. A; Eq. (A1) for F_ne), term by term and in the same order, SI units.  Two things
