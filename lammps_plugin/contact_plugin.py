@@ -3,7 +3,8 @@
 The C++ sources in ``lammps_plugin/contact/`` (``pair_style marshall``,
 ``fix wall/marshall``) are compiled against the PyPI wheel's own headers
 (``site-packages/lammps/include/lammps``) and MPICH's ``mpi.h`` (``<venv>/include``)
-with ``g++ -O3 -march=native -shared -fPIC -std=c++17 -DLAMMPS_SMALLBIG``.  The shared
+with ``g++ -O3 -march=native -fno-math-errno -fno-trapping-math -shared -fPIC -std=c++17
+-DLAMMPS_SMALLBIG``.  The shared
 object is cached under ``<venv>/share/marshall_plugin/<hash>/`` where the hash covers the
 sources, the compiler command, the LAMMPS version and the CPU model, so it is rebuilt only
 when one of them changes.
