@@ -91,7 +91,7 @@ def main(argv=None) -> int:
         args = parse(argv if argv is not None else sys.argv[1:])
     except SystemExit as exc:
         return exc.code if isinstance(exc.code, int) else 2
-    from lammps_plugin.runner import DeckError, RunInterrupted, deck_variables, run_deck
+    from lammps_plugin.runner import DeckError, RunInterrupted, check_neutral_overrides, deck_variables, run_deck
 
     if args.plugin_path:
         from lammps_plugin.contact_plugin import PluginBuildError, plugin_path
@@ -117,6 +117,8 @@ def main(argv=None) -> int:
     if args.resume and out is None:
         return _one_line("--resume needs --out RUN_FOLDER")
     try:
+        if not args.resume and deck.is_file():
+            check_neutral_overrides(deck, variables, {k for k, _ in args.var})
         res = run_deck(deck, variables, out, progress=not args.no_progress,
                        allow_large_dt=args.allow_large_dt, checkpoint_every=args.checkpoint_every,
                        resume=args.resume)

@@ -600,6 +600,28 @@ def _check_wall_needs_charges(values: dict, accepted: dict) -> None:
                         "with charged 0 allowed: 0")
 
 
+#: impact.lmp's variables "used only when charged = 1" (wall_kappa and efield: checked above)
+ELECTROSTATICS_VARS = ("kappa_p", "kappa_0", "npatch", "gmres_tol", "bem_every", "bem_adapt", "sigma0",
+                       "charge_seed")
+
+
+def check_neutral_overrides(deck, variables: dict, given) -> None:
+    """A command line that sets (``given``: the names typed) an electrostatics variable of a
+    run that is neutral (``charged 0`` in ``variables`` or the deck's default) would be run
+    without it: refused, one line naming the variable.  Only for what a user typed
+    (driver/run.py): a sweep's ``fixed`` variables reach its neutral cases too, by design."""
+    accepted = deck_variables(Path(deck).resolve())
+    if "charged" not in accepted:
+        return
+    if _float_or_none(variables.get("charged", accepted["charged"])) != 0.0:
+        return
+    for name in ELECTROSTATICS_VARS:
+        if name in given and name in accepted:
+            how = "-var charged 0" if "charged" in given else "charged 0, the deck's default"
+            raise DeckError(f"{name}: {variables[name]} acts only on a charged run and this one is neutral ({how}); "
+                            f"add -var charged 1, or leave {name} out")
+
+
 def _resolve_radii(variables: dict, values: dict, accepted: dict) -> None:
     """Settle ``radii`` (rp|data|auto, inputs/radii.lmp): ``auto`` becomes ``data`` when the
     data file's radii differ from each other (a polydisperse agglomerate: never silently made

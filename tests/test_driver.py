@@ -181,3 +181,18 @@ def test_every_out_of_range_value_is_one_clear_error(tmp_path, name):
     deck = next(d for d in sorted(INPUTS_DIR.glob("*.lmp")) if name in deck_variables(d))
     with pytest.raises(DeckError, match=rf"^{name}: value '{BAD_VALUE[name]}' is (out of range|not allowed); allowed: "):
         run_deck(deck, {name: BAD_VALUE[name]}, tmp_path, progress=False)
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["inputs/impact.lmp", "-var", "kappa_p", "4"], "kappa_p: 4 acts only on a charged run and this one is neutral "
+                                                     "(charged 0, the deck's default); add -var charged 1"),
+    (["-var", "charged", "0", "-var", "bem_adapt", "3e-3"], "bem_adapt: 3e-3 acts only on a charged run and this one "
+                                                            "is neutral (-var charged 0)")])
+def test_an_electrostatics_variable_of_a_neutral_run_is_refused(tmp_path, args, msg):
+    """Typed on the command line, it would be ignored by a neutral run: one line, nothing written."""
+    args = [str(ROOT / a) if a.endswith(".lmp") else a for a in args]
+    proc = subprocess.run([sys.executable, str(ROOT / "driver" / "run.py"), *args, "--out", str(tmp_path / "r")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [f"error: {msg}" + proc.stderr.split(msg, 1)[1].strip()]
+    assert not (tmp_path / "r").exists()

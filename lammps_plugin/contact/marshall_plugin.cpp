@@ -3,6 +3,7 @@
    declared here as the LAMMPS manual's "Writing plugins" page defines it; the
    version string is taken from the running LAMMPS instance. */
 
+#include "fix_centripetal.h"
 #include "fix_marshall_history.h"
 #include "fix_wall_marshall.h"
 #include "error.h"
@@ -38,6 +39,11 @@ static Pair *pair_marshall_creator(LAMMPS *lmp)
 static Fix *fix_wall_marshall_creator(LAMMPS *lmp, int narg, char **arg)
 {
   return new FixWallMarshall(lmp, narg, arg);
+}
+
+static Fix *fix_centripetal_creator(LAMMPS *lmp, int narg, char **arg)
+{
+  return new FixCentripetal(lmp, narg, arg);
 }
 
 static Fix *fix_history_creator(LAMMPS *lmp, int narg, char **arg)
@@ -76,5 +82,10 @@ extern "C" void lammpsplugin_init(void *lmp, void *handle, void *regfunc)
   plugin.name = "MARSHALL/HISTORY";
   plugin.info = "contact histories of pair marshall (internal)";
   plugin.creator.v2 = (lammpsplugin_factory2 *) &fix_history_creator;
+  (*register_plugin)(&plugin, lmp);
+
+  plugin.name = "centripetal";
+  plugin.info = "constant centripetal acceleration toward a point (agglomerate packing)";
+  plugin.creator.v2 = (lammpsplugin_factory2 *) &fix_centripetal_creator;
   (*register_plugin)(&plugin, lmp);
 }
