@@ -72,3 +72,44 @@ def test_packing_with_the_marshall_model_has_the_papers_structure(tmp_path):
     pairs = A.contact_pairs(d.positions, d.radii)
     g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(50, 50))
     assert connected_components(g, directed=False)[0] == 1
+
+
+def test_loose_primaries_are_deleted(tmp_path):
+    """inputs/largest_cluster.lmp (the packing's last step): of a touching pair, a touching
+    triple and a lone sphere only the triple stays, renumbered 1..3; with nothing loose the
+    atoms and their IDs are untouched."""
+    from lammps_plugin import contact_plugin, new_lammps
+
+    def run(spheres):
+        L = new_lammps()
+        contact_plugin.load(L)
+        try:
+            L.command(f"variable inputs index {INPUTS_DIR}")
+            L.command("variable contact index marshall")
+            L.file(str(INPUTS_DIR / "table1.lmp"))
+            d = float(L.extract_variable("dpc"))
+            L.commands_string("units si\natom_style sphere\nboundary m m m\n"
+                              "region box block -1e-3 1e-3 -1e-3 1e-3 -1e-3 1e-3 units box\ncreate_box 1 box")
+            for x, y in spheres:
+                L.command(f"create_atoms 1 single {x * d:.17g} {y * d:.17g} 0 units box")
+            L.commands_string("set group all diameter ${dpc} density ${rho_lmp}\n"
+                              f"include {INPUTS_DIR}/contact_model.lmp\n"
+                              f"include {INPUTS_DIR}/largest_cluster.lmp")
+            n = L.get_natoms()
+            tags = np.sort(np.array(L.numpy.extract_atom("id")[:n]))
+            x = np.array(L.numpy.extract_atom("x")[:n])[np.argsort(np.array(L.numpy.extract_atom("id")[:n]))]
+            return n, tags, x / d
+        finally:
+            L.close()
+
+    # overlap 1e-4 d: touching; the pair 10 d away, the lone sphere 20 d away
+    triple = [(0, 0), (0.9999, 0), (0.9999 * 2, 0)]
+    n, tags, x = run([(10, 0), (10.9999, 0), *triple, (0, 20)])
+    assert n == 3 and list(tags) == [1, 2, 3]
+    np.testing.assert_allclose(x[:, 0], [0, 0.9999, 1.9998], atol=1e-12)
+    n, tags, x = run([(0, 20), *triple])  # the lone sphere is atom 1: the triple renumbered 1..3
+    assert n == 3 and list(tags) == [1, 2, 3]
+    np.testing.assert_allclose(x[:, 0], [0, 0.9999, 1.9998], atol=1e-12)
+    n, tags, x = run(triple[::-1])       # nothing loose: IDs and positions kept
+    assert n == 3 and list(tags) == [1, 2, 3]
+    np.testing.assert_allclose(x[:, 0], [1.9998, 0.9999, 0], atol=1e-12)
