@@ -60,7 +60,8 @@ def parse(argv):
                    help="write a restartable checkpoint every CHUNKS progress chunks (1 %% of the run "
                         "each; 0 = only at Ctrl-C; default 10)")
     p.add_argument("--resume", action="store_true",
-                   help="continue the killed or interrupted run in --out from its last checkpoint")
+                   help="continue the killed or interrupted run in --out from its last checkpoint, with its "
+                        "variables (-var tmax T may move its end)")
     p.add_argument("--debug", action="store_true", help="show the traceback of a failed run")
     p.add_argument("--plugin-path", action="store_true",
                    help="print the absolute path of the compiled contact plugin (building it if needed), "

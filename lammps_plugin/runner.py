@@ -177,7 +177,7 @@ def _prepare(deck, variables, out_dir, progress, inputs_dir, resume, nranks) -> 
     """Everything decided before LAMMPS starts (on rank 0): the deck, its variables checked,
     the checkpoint to resume from, the contact plugin, the run folder's path."""
     variables = {k: str(v) for k, v in (variables or {}).items()}
-    checkpoint = None
+    checkpoint, moved = None, {}
     if deck is None and not resume:
         raise DeckError("deck: no deck given")
     if out_dir is not None:
@@ -196,10 +196,15 @@ def _prepare(deck, variables, out_dir, progress, inputs_dir, resume, nranks) -> 
             raise DeckError(f"resume: the checkpoint in {out_dir} is of deck {checkpoint['deck']}, not {deck}")
         for k, v in variables.items():   # a resumed run keeps its variables: a different one is a mistake
             old = checkpoint["overrides"].get(k)
+            if k in RESUME_MAY_CHANGE:
+                continue
             if old is None or not _same_value(old, v):
                 raise DeckError(f"resume: {k} = {v} differs from the checkpoint's "
-                                f"{k} = {old if old is not None else '(deck default)'}; a resumed run keeps its variables")
+                                f"{k} = {old if old is not None else '(deck default)'}; a resumed run keeps its "
+                                f"variables (except {', '.join(RESUME_MAY_CHANGE)})")
+        moved = {k: v for k, v in variables.items() if k in RESUME_MAY_CHANGE}
         variables = dict(checkpoint["overrides"])
+        variables.update(moved)
         # LAMMPS runs in the run folder: the restart file by its own name (a folder path with
         # a space would split LAMMPS's command line)
         variables["resume"] = checkpoint.get("restart", "checkpoint.restart")
@@ -218,6 +223,11 @@ def _prepare(deck, variables, out_dir, progress, inputs_dir, resume, nranks) -> 
         if name in RANGES or name in accepted:
             check_value(name, raw)
 
+    if resume and "tmax" in moved and "dtC" in values:     # a new end must lie after the checkpoint
+        t_ck = int(checkpoint["step"]) * float(values["dtC"])
+        if not float(values["tmax"]) > t_ck:
+            raise DeckError(f"tmax: {values['tmax']} s is not after the checkpoint's time {t_ck:.6g} s "
+                            f"(step {checkpoint['step']}); allowed on --resume: a tmax > {t_ck:.6g}")
     if "data" in accepted and not resume:
         _check_data(variables, values, accepted)
     plugin = _resolve_contact(variables, values, accepted, verbose=progress)
@@ -685,6 +695,8 @@ def _resolve_contact(variables: dict, values: dict, accepted: dict, verbose: boo
     return plugin
 
 
+#: the variables a resumed run may change (``--resume -var tmax T``: end the run earlier or later)
+RESUME_MAY_CHANGE = ("tmax",)
 #: the most steps one LAMMPS `run` command takes (its N is a 32-bit int): longer runs are chunked
 MAX_RUN_STEPS = 2**31 - 1
 SETTLE_KE_RTOL = 1e-3
