@@ -252,7 +252,8 @@ def test_ctrl_c_stops_with_one_line_and_a_checkpoint(tmp_path, charged):
     """Ctrl-C stops the run (inside the fix external callback too), writes a checkpoint, says
     how to resume (exit 130); a resumed session keeps its own log; the run then finishes."""
     out = tmp_path / "run"
-    args = ["-var", "charged", charged, "-var", "kappa_p", 1, "-var", "tmax", "0.085" if not charged else "4e-4",
+    args = ["-var", "charged", charged, *(["-var", "kappa_p", 1] if charged else []),
+            "-var", "tmax", "0.085" if not charged else "4e-4",
             "-var", "gap0", "1e-6", "--no-progress", "--checkpoint-every", 0, "--out", out]
     code, err = _interrupt(_start(args, out / "log.lammps"))
     lines = [ln for ln in err.splitlines() if ln.strip()]
