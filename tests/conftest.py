@@ -23,3 +23,23 @@ def particle():
     rpc = TABLE1["rp"] + TABLE1["dbl"]
     m = 4.0 / 3.0 * math.pi * TABLE1["rp"] ** 3 * TABLE1["rho"]
     return rpc, m
+
+
+def kill_after_checkpoint(proc, folder: Path, past_step: int, timeout: float = 300.0) -> None:
+    """SIGKILL the driver process ``proc`` once its run folder holds a checkpoint of a step
+    >= ``past_step`` (as a crash would: no checkpoint of its own, no summary)."""
+    import json
+    import os
+    import signal
+    import time
+
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        try:
+            if json.loads((Path(folder) / "checkpoint.json").read_text())["step"] >= past_step:
+                break
+        except (OSError, ValueError, KeyError):    # not written yet, or being replaced
+            pass
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()

@@ -2,15 +2,12 @@
 and ends as an uninterrupted packing does: the load is not applied again, the rigid-body motion is
 not zeroed again, and the relaxation is smooth enough that the end states agree closely."""
 import json
-import os
-import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 
-from conftest import ROOT
+from conftest import ROOT, kill_after_checkpoint
 from lammps_plugin import agglomerate as A
 
 ARGS = ["inputs/agglomerate.lmp", "-var", "seed", "3", "-var", "out", "agg.data", "--no-progress"]
@@ -25,17 +22,7 @@ def test_a_packing_killed_while_relaxing_resumes(tmp_path):
     cut = tmp_path / "cut"
     proc = subprocess.Popen(run + ["--out", str(cut), "--checkpoint-every", "1"], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    t0 = time.time()
-    while time.time() - t0 < 300:  # kill it once a checkpoint of the relaxation stage exists
-        ck = cut / "checkpoint.json"
-        try:
-            if json.loads(ck.read_text())["step"] > NPACK:
-                break
-        except (OSError, ValueError, KeyError):
-            pass
-        time.sleep(0.05)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    kill_after_checkpoint(proc, cut, NPACK + 1)  # once a checkpoint of the relaxation stage exists
     assert not (cut / "summary.json").exists()  # really killed part way
     out = subprocess.run(run + ["--out", str(cut), "--resume"], cwd=ROOT, capture_output=True, text=True,
                          timeout=600)

@@ -3,15 +3,12 @@
 The kill happens during the free flight of a charged agglomerate (Coulomb mode), where the
 dynamics is smooth; after the impact the dynamics is chaotic and no restart can reproduce
 an uninterrupted run to 1e-6 (see the second test for the measurement and the reason)."""
-import os
-import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 
-from conftest import ROOT
+from conftest import ROOT, kill_after_checkpoint
 
 ARGS = ["-var", "tmax", "4e-4", "-var", "vim", "0.25", "-var", "gap0", "2e-4", "-var", "charged", "1",
         "-var", "kappa_p", "1", "-var", "dump_every", "8000", "-var", "settle_window", "0", "--no-progress"]
@@ -34,17 +31,7 @@ def test_kill_and_resume_gives_the_same_end_state(tmp_path):
     cut = tmp_path / "cut"
     proc = subprocess.Popen(run + ["--out", str(cut), "--checkpoint-every", "5"], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    t0 = time.time()
-    while time.time() - t0 < 300:  # kill it once a checkpoint past 30 % exists
-        ck = cut / "checkpoint.json"
-        if ck.exists() and '"step": ' in ck.read_text():
-            import json
-
-            if json.loads(ck.read_text())["step"] >= 48000:
-                break
-        time.sleep(0.05)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    kill_after_checkpoint(proc, cut, 48000)  # once a checkpoint past 30 % exists
     assert not (cut / "summary.json").exists()  # really killed part way
 
     out = subprocess.run(run + ["--out", str(cut), "--resume"], cwd=ROOT, capture_output=True, text=True,
