@@ -46,7 +46,7 @@ from functools import cached_property
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from . import update_rule
 from .charges import exponential_surface_charges, net_charges
@@ -58,15 +58,31 @@ class PatchIntersectionError(RuntimeError):
     """Two particles' patch shells intersect: the double-shell model is violated."""
 
 
-@njit(cache=True)
+#: spheres from which the Coulomb-mode forces are summed row by row, in SIMD lanes and threads
+#: (:func:`coulomb_rows`); below it the serial pair loop (a thread launch costs more than 50
+#: spheres' pairs)
+COULOMB_ROWS_MIN = 256
+
+
 def coulomb_pairs(x, q, kappa_0, radii):
     """Exact forces [N], interaction energy [J] of uniformly charged spheres with kappa_p = kappa_0,
     and the pair with the smallest gap between its patch shells (radii [m]): (i, j, centre
-    distance [m], surface gap [m]), each pair visited once.
+    distance [m], surface gap [m]); from ``COULOMB_ROWS_MIN`` spheres on that pair only when two
+    shells intersect (gap < 0), else (-1, -1, inf, inf).
 
     F_i = sum_j q_i q_j (x_i - x_j) / (4 pi eps0 kappa_0 |x_i - x_j|^3);
     U_inter = sum_{i<j} q_i q_j / (4 pi eps0 kappa_0 |x_i - x_j|)  (Eq. D3 for point charges).
-    Serial: a thread launch costs more than N = 50 spheres' pairs."""
+    Below ``COULOMB_ROWS_MIN`` spheres :func:`coulomb_pair_loop`, from it on :func:`coulomb_rows`
+    (called from Python: a cached compiled function that calls a parallel one crashes when
+    numba loads it from its cache)."""
+    if x.shape[0] >= COULOMB_ROWS_MIN:
+        return coulomb_rows(x, q, kappa_0, radii)
+    return coulomb_pair_loop(x, q, kappa_0, radii)
+
+
+@njit(cache=True)
+def coulomb_pair_loop(x, q, kappa_0, radii):
+    """:func:`coulomb_pairs` with each pair visited once, serially."""
     n = x.shape[0]
     frc = np.zeros((n, 3))
     c = 1.0 / (4.0 * math.pi * EPS0 * kappa_0)
@@ -92,6 +108,64 @@ def coulomb_pairs(x, q, kappa_0, radii):
             frc[j, 1] -= s * dy
             frc[j, 2] -= s * dz
             energy += qq / r
+    return frc, energy, bi, bj, best, gap
+
+
+@njit(fastmath={"reassoc", "contract", "nsz"}, error_model="numpy", cache=True)
+def _coulomb_row(xi, yi, zi, ri, j0, j1, X, Y, Z, q, radii):
+    """Sums over j in [j0, j1) of q_j (x_i - x_j)/|x_i - x_j|^3 and q_j/|x_i - x_j|, and the
+    number of patch shells (``radii`` [m]) that intersect sphere i's (radius ``ri``): (fx, fy,
+    fz, energy, intersecting).  One SIMD loop (a count vectorizes, a running minimum does not;
+    numba's error_model "numpy": no ZeroDivisionError branch per pair)."""
+    fx = fy = fz = e = cross = 0.0
+    for j in range(j0, j1):
+        dx = xi - X[j]
+        dy = yi - Y[j]
+        dz = zi - Z[j]
+        r = math.sqrt(dx * dx + dy * dy + dz * dz)
+        u = 1.0 / r                       # one division and one square root a pair
+        qu = q[j] * u
+        s = qu * u * u
+        fx += s * dx
+        fy += s * dy
+        fz += s * dz
+        e += qu
+        cross += 1.0 if r < ri + radii[j] else 0.0
+    return fx, fy, fz, e, cross
+
+
+@njit(parallel=True, cache=True)
+def coulomb_rows(x, q, kappa_0, radii):
+    """:func:`coulomb_pairs` for many spheres: each sphere's row summed over all others (every
+    pair twice, no scatter), the rows across numba's threads and each row in SIMD lanes
+    (reassociated: it differs from :func:`coulomb_pair_loop` by round-off, ~1e-15 of the
+    largest force, and not with the number of threads).  U_inter is half the rows' sum, summed
+    in row order.  The closest pair is looked for only when two patch shells intersect (a
+    serial pass); otherwise (i, j, d, gap) = (-1, -1, inf, inf)."""
+    n = x.shape[0]
+    c = 1.0 / (4.0 * math.pi * EPS0 * kappa_0)
+    X = np.ascontiguousarray(x[:, 0])
+    Y = np.ascontiguousarray(x[:, 1])
+    Z = np.ascontiguousarray(x[:, 2])
+    frc = np.empty((n, 3))
+    e_row = np.empty(n)
+    crossing = np.empty(n)
+    for i in prange(n):
+        xi, yi, zi, ri = X[i], Y[i], Z[i], radii[i]
+        ax, ay, az, ae, ac = _coulomb_row(xi, yi, zi, ri, 0, i, X, Y, Z, q, radii)
+        bx, by, bz, be, bc = _coulomb_row(xi, yi, zi, ri, i + 1, n, X, Y, Z, q, radii)
+        s = c * q[i]
+        frc[i, 0] = s * (ax + bx)
+        frc[i, 1] = s * (ay + by)
+        frc[i, 2] = s * (az + bz)
+        e_row[i] = 0.5 * s * (ae + be)
+        crossing[i] = ac + bc
+    energy = 0.0
+    for i in range(n):
+        energy += e_row[i]
+    if crossing.max() == 0.0:
+        return frc, energy, -1, -1, np.inf, np.inf
+    _, _, bi, bj, best, gap = coulomb_pair_loop(x, np.zeros(n), kappa_0, radii)
     return frc, energy, bi, bj, best, gap
 
 
@@ -134,7 +208,6 @@ def lowest_over_wall(x, radii, wall_z):
     return bi, gap
 
 
-@njit(cache=True)
 def coulomb_forces(x, q, kappa_0, wall_z, beta):
     """(forces [N], U_inter [J]) of :func:`coulomb_pairs` and, for beta != 0, the wall's images
     (:func:`coulomb_images`)."""
@@ -160,9 +233,8 @@ def gather(x, tag, order, ids, pos):
 
 @njit(cache=True)
 def coulomb_update(x, tag, order, ids, q, kappa_0, radii, pos, f, wall_z, beta):
-    """The whole Coulomb-mode callback in one call: :func:`gather`, :func:`coulomb_pairs`
-    (and the wall's images, beta != 0: :func:`coulomb_images`), the forces written into
-    LAMMPS's array ``f`` (:func:`scatter_rows`).
+    """The whole Coulomb-mode callback in one call: :func:`gather`, :func:`coulomb_pair_loop`
+    and :func:`coulomb_finish`.
 
     Returns (status, i, j, d, U_inter): status 0 = done; -2 = LAMMPS reordered its atoms (the
     caller rebuilds ``order``); -3 = the patch shells (``radii`` [m]) of the pair (i, j) at
@@ -170,7 +242,24 @@ def coulomb_update(x, tag, order, ids, q, kappa_0, radii, pos, f, wall_z, beta):
     shell of sphere i reaches the wall plane (d: its centre height above it [m])."""
     if not gather(x, tag, order, ids, pos):
         return -2, -1, -1, 0.0, 0.0
-    frc, energy, bi, bj, best, gap = coulomb_pairs(pos, q, kappa_0, radii)
+    frc, energy, bi, bj, best, gap = coulomb_pair_loop(pos, q, kappa_0, radii)
+    return coulomb_finish(pos, q, kappa_0, radii, f, order, wall_z, beta, frc, energy, bi, bj, best, gap)
+
+
+def coulomb_update_rows(x, tag, order, ids, q, kappa_0, radii, pos, f, wall_z, beta):
+    """:func:`coulomb_update` with :func:`coulomb_rows` (from ``COULOMB_ROWS_MIN`` spheres on)."""
+    if not gather(x, tag, order, ids, pos):
+        return -2, -1, -1, 0.0, 0.0
+    frc, energy, bi, bj, best, gap = coulomb_rows(pos, q, kappa_0, radii)
+    return coulomb_finish(pos, q, kappa_0, radii, f, order, wall_z, beta, frc, energy, bi, bj, best, gap)
+
+
+@njit(cache=True)
+def coulomb_finish(pos, q, kappa_0, radii, f, order, wall_z, beta, frc, energy, bi, bj, best, gap):
+    """The rest of a Coulomb-mode callback after the pair sum (:func:`coulomb_pairs`' results):
+    the shell-intersection test, the wall's images (beta != 0: :func:`coulomb_images`), the
+    finite-force test and the forces written into LAMMPS's array ``f`` (:func:`scatter_rows`);
+    returns :func:`coulomb_update`'s tuple."""
     if gap < 0.0:
         return -3, bi, bj, best, 0.0
     if beta != 0.0:
@@ -402,10 +491,11 @@ class Coupling:
                                    "(atoms lost, or LAMMPS on several ranks)")
             st = self.settings
             args = (self.charges, st.kappa_0, self.patch_radii, self._pos, f, st.wall_z, self._beta)
-            status, i, j, d, energy = coulomb_update(x, tag, self._order, self.ids, *args)
+            update = coulomb_update if len(self.ids) < COULOMB_ROWS_MIN else coulomb_update_rows
+            status, i, j, d, energy = update(x, tag, self._order, self.ids, *args)
             if status == -2:                               # LAMMPS reordered its atoms
                 self._order = np.ascontiguousarray(np.argsort(np.asarray(tag[:nlocal])), dtype=np.int64)
-                status, i, j, d, energy = coulomb_update(x, tag, self._order, self.ids, *args)
+                status, i, j, d, energy = update(x, tag, self._order, self.ids, *args)
                 if status == -2:
                     raise RuntimeError(f"step {ntimestep}: the local atoms are not the attached ones "
                                        "(the BEM coupling needs every atom on one rank)")
