@@ -47,6 +47,28 @@ def test_shipped_agglomerate_structure(path):
     assert (2 * d.radii[0] - dist).max() < 1e-8
 
 
+BIGGER = {500: (7.84, 815), 1000: (9.79, 1676), 5000: (16.61, 8839), 10000: (20.80, 18160)}
+
+
+@pytest.mark.parametrize("n", sorted(BIGGER))
+def test_bigger_packings_are_one_body_as_documented(n):
+    """The shipped 500-10,000-primary packings (docs/agglomerates.md's table): one connected body
+    of touching primaries (the deck keeps the largest cluster), compact (D_f near 3), JKR-sized
+    overlaps, and the R_g and contact count the table states."""
+    d = A.read_data(INPUTS_DIR / "agglomerates" / f"agglomerate_np{n}_seed1.data")
+    m = len(d.radii)
+    pairs = A.contact_pairs(d.positions, d.radii)
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+    assert connected_components(g, directed=False)[0] == 1
+    assert n - 5 <= m <= n                                   # 3 of 5,000 never attached
+    rg, contacts = BIGGER[n]
+    assert A.radius_of_gyration(d.positions) / d.radii.mean() == pytest.approx(rg, abs=0.005)
+    assert len(pairs) == contacts
+    assert 2.85 <= A.fractal_dimension(d.positions, d.radii)[0] <= 3.05
+    dist = np.linalg.norm(d.positions[pairs[:, 0]] - d.positions[pairs[:, 1]], axis=1)
+    assert (2 * d.radii[0] - dist).max() < 1e-8
+
+
 def test_packing_is_reproducible(tmp_path):
     """Re-running the deck with seed 1 reproduces the shipped file (LAMMPS is deterministic on 1 rank).
     The shipped packings were made with `contact lammps`; they are kept (see docs/agglomerates.md):
