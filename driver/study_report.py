@@ -8,7 +8,8 @@ paper's study, ``inputs/sweeps/paper_study.json``), ``multipoles.csv`` (κ_p = 1
 polarization truncated at L = 1, 2, 5, ``multipoles.json``), ``multipoles_rest.csv`` (the
 agglomerate at rest per model, ``multipoles_rest.json``), ``adapt_check.csv`` (the adaptive
 rule against the fixed 40-step rule, ``adapt_check.json``), ``wall.csv`` and ``wall_field.csv``
-(the electrostatic wall, ``wall_study.json``, ``wall_field.json``), the N_agg(t) series in
+(the electrostatic wall, ``wall_study.json``, ``wall_field.json``), ``big_charged.csv`` (the
+1,000-primary agglomerate, neutral against charged, ``big_charged.json``), the N_agg(t) series in
 ``nagg/`` and the final contact forces in ``fn/``.  Writes ``tables.md`` and the figures
 (Figs. 6, 7a, 7b, 9, 11a, 11b and the multipole figures) into ``--out``; missing tables are
 skipped, so it runs on a study in progress (each table says how many runs it holds).
@@ -437,15 +438,15 @@ def adapt_tables(rows) -> list[str]:
 
 #: the results tables a study folder may hold (each optional, at least one needed)
 TABLES = ("runs.csv", "multipoles.csv", "multipoles_r23.csv", "multipoles_rest.csv", "adapt_check.csv", "wall.csv",
-          "wall_field.csv")
+          "wall_field.csv", "big_charged.csv")
 
 
 WALLS = (("inert", "inert (the paper's)"), ("glass", "glass, κ_w = 5"), ("metal", "grounded metal"))
 
 
-def paired_diff(sel, base_rows, key, ratio=False) -> str:
+def paired_diff(sel, base_rows, key, ratio=False, digits=2) -> str:
     """Paired (same charges and impact point) difference ``key`` − base (or ratio), mean ± SE
-    over the pairs, `*` beyond the 95 % Student-t interval."""
+    over the pairs (``digits`` decimals), `*` beyond the 95 % Student-t interval."""
     base = {_pair(r): float(r[key]) for r in base_rows}
     d = np.array([(float(r[key]) / base[_pair(r)] if ratio else float(r[key]) - base[_pair(r)])
                   for r in sel if _pair(r) in base])
@@ -453,10 +454,10 @@ def paired_diff(sel, base_rows, key, ratio=False) -> str:
         return "–"
     sign = "" if ratio else "+"
     if d.size < 2:
-        return f"{d.mean():{sign}.2f} (1)"
+        return f"{d.mean():{sign}.{digits}f} (1)"
     se = d.std(ddof=1) / np.sqrt(d.size)
     star = "*" if abs(d.mean() - (1.0 if ratio else 0.0)) > t95(d.size - 1) * se else ""
-    return f"{d.mean():{sign}.2f} ± {se:.2f} ({d.size}){star}"
+    return f"{d.mean():{sign}.{digits}f} ± {se:.{digits}f} ({d.size}){star}"
 
 
 def wall_tables(rows, field_rows) -> list[str]:
@@ -498,6 +499,43 @@ def wall_tables(rows, field_rows) -> list[str]:
             lines.append(f"| {float(r['efield']):.0e} | {float(r['theta_fr']):.2f} | {r['n_agg']} | {r['n_on_wall']} | "
                          f"{r['largest_fragment']} | {float(r['v_largest_z']):.2e} | {r['n_bem_updates']} | "
                          f"{float(r['wall_time_s']):.0f} |")
+    return lines
+
+
+BIG_CASES = (("neutral", "neutral"), ("kp1", "κ_p = 1 (charges, no polarization)"),
+             ("kp10", "κ_p = 10"))
+
+
+def big_tables(rows) -> list[str]:
+    """Big agglomerates (issue 22 part 5, ``big_charged.json``): the 1,000-primary agglomerate,
+    neutral against charged, per impact velocity: Θ_fr, N_agg, the largest fragment, the cost,
+    and the paired differences to the neutral run of the same impact point."""
+    if not rows:
+        return []
+    vims = sorted({float(r["vim"]) for r in rows})
+    lines = ["", f"## Big agglomerates: 1,000 primaries, neutral against charged ({len(rows)} runs)", "",
+             "inputs/sweeps/big_charged.json: inputs/agglomerates/agglomerate_np1000_seed1.data, charge "
+             "realization 1, callback every 20 steps, run until the stop rule finds N_agg and the energy "
+             "steady (tmax 20 ms); ± standard error over the impact points; paired: the same impact point, "
+             "difference to the neutral run (cost: ratio), `*` beyond the 95 % Student-t interval. Wall "
+             "times are of runs sharing the 2 cores with another run: compare within a pair.", "",
+             "| v_im | case | runs | Θ_fr | paired ΔΘ_fr | N_agg,max | final N_agg | paired ΔN_agg | largest "
+             "fragment | on the wall | end [ms] | wall time [s] | paired cost ratio |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for v in vims:
+        base = [r for r in rows if float(r["vim"]) == v and r["case"] == "neutral"]
+        for case, label in BIG_CASES:
+            sel = [r for r in rows if float(r["vim"]) == v and r["case"] == case]
+            if not sel:
+                continue
+            neutral = case == "neutral"
+            lines.append(
+                f"| {v:g} | {label} | {len(sel)} | {fmt(*mean_se(sel, 'theta_fr'), 3)} | "
+                f"{'–' if neutral else paired_diff(sel, base, 'theta_fr', digits=3)} | {fmt(*mean_se(sel, 'n_agg_max'), 1)} | "
+                f"{fmt(*mean_se(sel, 'n_agg'), 1)} | {'–' if neutral else paired_diff(sel, base, 'n_agg', digits=1)} | "
+                f"{fmt(*mean_se(sel, 'largest_fragment'), 1)} | {fmt(*mean_se(sel, 'n_on_wall'), 1)} | "
+                f"{1e3 * mean_se(sel, 't_end_s')[0]:.1f} | {mean_se(sel, 'wall_time_s')[0]:.0f} | "
+                f"{'–' if neutral else paired_diff(sel, base, 'wall_time_s', True)} |")
     return lines
 
 
@@ -588,6 +626,7 @@ def _tables(out: Path) -> list[str]:
     lines += rest_tables(ok_rows(out / "multipoles_rest.csv"), out)
     lines += adapt_tables(ok_rows(out / "adapt_check.csv"))
     lines += wall_tables(ok_rows(out / "wall.csv"), ok_rows(out / "wall_field.csv"))
+    lines += big_tables(ok_rows(out / "big_charged.csv"))
     return lines
 
 
