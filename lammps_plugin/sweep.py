@@ -235,7 +235,8 @@ def _quiet_resource_tracker() -> None:
 
 def _stop_pool(ex) -> None:
     """Cancel what has not started and stop the workers (SIGTERM, then SIGKILL after 3 s):
-    the runs in flight are discarded (they were in ``.partial`` folders)."""
+    the runs in flight stay in their ``.partial`` folders, which the next sweep continues from
+    their last checkpoint (:func:`.sweep_folders._resumed`)."""
     procs = list((getattr(ex, "_processes", None) or {}).values())
     ex.shutdown(wait=False, cancel_futures=True)
     for p in procs:

@@ -3,10 +3,12 @@ what the sweep made, and nothing else, it may remove.
 
 A run is written into ``<out>/<name>.partial`` (created by
 :func:`lammps_plugin.runner.run_deck`; beside it ``<name>.partial.claim``, written and locked
-before the run, says the sweep made it) and renamed ``<out>/<name>`` once finished.  The sweep
-removes only a ``.partial`` folder whose claim it finds, that no live process holds and that
-holds nothing but a run's own files (:data:`RUN_FILES`); any other folder in its way is
-refused, never deleted or overwritten.  A failed run's folder is kept as
+before the run, says the sweep made it) and renamed ``<out>/<name>`` once finished.  A run
+writes a checkpoint every tenth of its length; a ``.partial`` folder of a sweep that was stopped
+or killed is continued from its last checkpoint by the next sweep (:func:`_resumed`), or redone
+when it has none.  The sweep removes only a ``.partial`` folder whose claim it finds, that no
+live process holds and that holds nothing but a run's own files (:data:`RUN_FILES`); any other
+folder in its way is refused, never deleted or overwritten.  A failed run's folder is kept as
 ``<name>.failed`` (``.failed2``, ...).  A finished folder whose run had other variables
 than its job (the sweep file changed) is refused, or with ``rerun_changed`` kept and the run
 redone into ``<name>.rerun2`` (``.rerun3``, ...).
@@ -161,6 +163,32 @@ def _keep_failed(folder: Path, left) -> Path | None:
     return None
 
 
+#: a sweep's run writes a checkpoint every this many of its 100 chunks (runner.run_deck), so that
+#: a sweep stopped or killed mid-run continues that run from it (:func:`_resumed`)
+CHECKPOINT_EVERY = 10
+
+
+def _resumed(deck: Path, job: dict, part: Path) -> bool:
+    """Continue a run cut short (killed, interrupted: ``part`` with its ``checkpoint.json``) from
+    its last checkpoint; False when there is none to continue (no folder, no checkpoint, or one
+    the runner refuses before stepping: another job's variables, a damaged file), and the caller
+    runs the job afresh.  The summary then counts the steps and wall time of both pieces
+    (``resumed_from_step``); the trajectory is another realization than an uninterrupted run's at
+    round-off (LAMMPS re-initialises from the restart file), as a resumed run from the command line is."""
+    from .runner import run_deck
+
+    if not (part / "checkpoint.json").is_file():
+        return False
+    try:
+        run_deck(deck, job["variables"], part, progress=False, checkpoint_every=CHECKPOINT_EVERY,
+                 resume=True, handle_signals=False)
+    except (ValueError, KeyError, OSError) as exc:      # DeckError is a ValueError
+        if getattr(exc, "run_dir", None) is not None:   # it had stepped: a real failure
+            raise
+        return False
+    return True
+
+
 def _run_into(deck: Path, job: dict, folder: Path) -> dict | None:
     """Run a job into ``<folder>.partial`` under the sweep's claim and rename it ``folder``; a
     failed run's row (its folder kept as ``<folder>.failed``), or None when it finished."""
@@ -184,13 +212,15 @@ def _run_into(deck: Path, job: dict, folder: Path) -> dict | None:
         fh.write(json.dumps({"made_by": "lammps_plugin.sweep", "run": job["name"], "pid": os.getpid(),
                              "started": time.strftime("%Y-%m-%dT%H:%M:%S")}))
         fh.flush()
-        if part.exists():          # a run cut short (killed, interrupted): the sweep's own, redone
-            shutil.rmtree(part)
         legacy = folder.with_name(folder.name + ".partial.failed")
         if legacy.is_dir():        # an older runner replaced this name on every failure: keep it
             os.rename(legacy, _free(folder.with_name(folder.name + ".failed")))
         try:
-            run_deck(deck, job["variables"], part, progress=False, checkpoint_every=0, handle_signals=False)
+            if not _resumed(deck, job, part):
+                if part.exists():  # a run cut short before its first checkpoint: the sweep's own, redone
+                    shutil.rmtree(part)
+                run_deck(deck, job["variables"], part, progress=False, checkpoint_every=CHECKPOINT_EVERY,
+                         handle_signals=False)
         except Exception as exc:
             if type(exc).__name__ == "RunInterrupted":     # Ctrl-C / SIGTERM: not a failure, not recorded
                 raise

@@ -5,7 +5,7 @@ import shutil
 import numpy as np
 import pytest
 
-from lammps_plugin import sweep
+from lammps_plugin import sweep, sweep_folders
 from lammps_plugin.results_table import read_table
 
 TINY = {"tmax": 2e-6, "gap0": 1e-6, "dump_every": 400}
@@ -50,6 +50,50 @@ def test_resume_redoes_only_missing_or_half_written_runs(tmp_path):
     assert json.dumps(strip(rows1), sort_keys=True) == json.dumps(strip(rows2), sort_keys=True)  # NaN-safe
     assert json.dumps(agg1, sort_keys=True) == json.dumps(agg2, sort_keys=True)
     assert {(a["vim"], a["case"]) for a in agg2} == {(0.1, "neutral"), (0.2, "neutral"), (0.1, "kp1"), (0.2, "kp1")}
+
+
+def _last_frame(folder):
+    """Positions (by atom id) of the last frame of a run's atoms.dump."""
+    text = (folder / "atoms.dump").read_text().split("ITEM: ATOMS")[-1].strip().splitlines()
+    cols = text[0].split()
+    a = np.array([[float(v) for v in ln.split()] for ln in text[1:]])
+    a = a[np.argsort(a[:, cols.index("id")])]
+    return a[:, [cols.index(c) for c in ("x", "y", "z")]]
+
+
+def test_a_run_cut_short_continues_from_its_checkpoint(tmp_path):
+    """A sweep killed mid-run leaves the run's .partial folder with its last checkpoint (a sweep's
+    runs write one every tenth); the next sweep continues that run from it instead of redoing it,
+    and ends where an uninterrupted sweep does.  Free flight of the 50-primary agglomerate with its
+    resting contacts (gap0 1 mm, 2 ms: smooth, not chaotic), so the two agree to round-off."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT, kill_after_checkpoint
+
+    fixed = {"tmax": 2e-3, "gap0": 1e-3, "settle_window": 0, "dump_every": 80000}
+    s = {"deck": "inputs/impact.lmp", "out": str(tmp_path / "ref"), "fixed": fixed, "cases": {"a": {"charged": 0}},
+         "grid": {"vim": [0.25]}}
+    sweep.run_sweep(s, workers=1, progress=False)
+    out = tmp_path / "cut"
+    out.mkdir()
+    part = out / "a__vim0.25.partial"
+    (out / "a__vim0.25.partial.claim").write_text('{"made_by": "lammps_plugin.sweep"}')   # the killed sweep's
+    args = [a for k, v in {**fixed, "charged": 0, "vim": 0.25}.items() for a in ("-var", k, str(v))]
+    proc = subprocess.Popen([sys.executable, str(ROOT / "driver" / "run.py"), "inputs/impact.lmp", *args,
+                             "--out", str(part), "--checkpoint-every", str(sweep_folders.CHECKPOINT_EVERY),
+                             "--no-progress"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    kill_after_checkpoint(proc, part, 200_000)
+    assert not (part / "summary.json").exists()                       # really cut short
+    step = json.loads((part / "checkpoint.json").read_text())["step"]
+    rows, _ = sweep.run_sweep({**s, "out": str(out)}, workers=1, progress=False)
+    assert not any(p.name.endswith((".partial", ".claim")) for p in out.iterdir())
+    done = json.loads((out / "a__vim0.25" / "summary.json").read_text())
+    ref = json.loads((tmp_path / "ref" / "a__vim0.25" / "summary.json").read_text())
+    assert done["resumed_from_step"] == step and 0 < step < ref["steps"]
+    assert done["steps"] == ref["steps"] and rows[0]["status"] == "ok"
+    a, b = _last_frame(tmp_path / "ref" / "a__vim0.25"), _last_frame(out / "a__vim0.25")
+    assert np.abs(a - b).max() <= 1e-11 * np.abs(a).max()       # the dump's last digit (1e-15 m here)
 
 
 def test_two_run_sweep_on_a_dask_local_cluster(tmp_path):
