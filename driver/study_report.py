@@ -516,8 +516,8 @@ def big_tables(rows) -> list[str]:
     lines = ["", f"## Big agglomerates: 1,000 primaries, neutral against charged ({len(rows)} runs)", "",
              "inputs/sweeps/big_charged.json: inputs/agglomerates/agglomerate_np1000_seed1.data, charge "
              "realization 1, callback every 20 steps, run until the stop rule finds the contacts and the "
-             "kinetic energy steady for 2 ms, or to tmax 20 ms (charged runs, whose fragments keep "
-             "exchanging Coulomb energy, run to tmax); ± standard error over the impact points; paired: the "
+             "kinetic energy steady for 2 ms, or to tmax 20 ms (a charged run's fragments keep "
+             "exchanging Coulomb energy: its kinetic energy settles later); ± standard error over the impact points; paired: the "
              "same impact point, "
              "difference to the neutral run (cost: ratio), `*` beyond the 95 % Student-t interval. Wall "
              "times are of runs sharing the 2 cores with another run: compare within a pair.", "",
