@@ -198,6 +198,8 @@ def _prepare(deck, variables, out_dir, progress, inputs_dir, resume, nranks) -> 
             old = checkpoint["overrides"].get(k)
             if k in RESUME_MAY_CHANGE:
                 continue
+            if k == "data" and isinstance(v, (str, os.PathLike)):   # recorded absolute (_check_data)
+                v = os.path.abspath(v)
             if old is None or not _same_value(old, v):
                 raise DeckError(f"resume: {k} = {v} differs from the checkpoint's "
                                 f"{k} = {old if old is not None else '(deck default)'}; a resumed run keeps its "

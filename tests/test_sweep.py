@@ -61,7 +61,7 @@ def _last_frame(folder):
     return a[:, [cols.index(c) for c in ("x", "y", "z")]]
 
 
-def test_a_run_cut_short_continues_from_its_checkpoint(tmp_path):
+def test_a_run_cut_short_continues_from_its_checkpoint(tmp_path, monkeypatch):
     """A sweep killed mid-run leaves the run's .partial folder with its last checkpoint (a sweep's
     runs write one every tenth); the next sweep continues that run from it instead of redoing it,
     and ends where an uninterrupted sweep does.  Free flight of the 50-primary agglomerate with its
@@ -71,7 +71,9 @@ def test_a_run_cut_short_continues_from_its_checkpoint(tmp_path):
 
     from conftest import ROOT, kill_after_checkpoint
 
-    fixed = {"tmax": 2e-3, "gap0": 1e-3, "settle_window": 0, "dump_every": 80000}
+    monkeypatch.chdir(ROOT)    # a data file named relative to the working directory, as a study's are
+    fixed = {"tmax": 2e-3, "gap0": 1e-3, "settle_window": 0, "dump_every": 80000,
+             "data": "inputs/agglomerates/agglomerate_seed1.data"}
     s = {"deck": "inputs/impact.lmp", "out": str(tmp_path / "ref"), "fixed": fixed, "cases": {"a": {"charged": 0}},
          "grid": {"vim": [0.25]}}
     sweep.run_sweep(s, workers=1, progress=False)
