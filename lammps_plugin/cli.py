@@ -44,3 +44,10 @@ class Parser(argparse.ArgumentParser):
             text += f"; {see}"
         say(text)
         self.exit(2)
+
+
+def is_interrupt(exc: BaseException) -> bool:
+    """Ctrl-C, also when it arrived inside a compiled numba call (numba then raises SystemError
+    "returned a result with an exception set" with the KeyboardInterrupt as its context)."""
+    return isinstance(exc, KeyboardInterrupt) or (isinstance(exc, SystemError)
+                                                   and isinstance(exc.__context__, KeyboardInterrupt))
