@@ -1,13 +1,15 @@
 #!/usr/bin/env python3
 """Cost of the Coulomb mode (kappa_p = kappa_0) against N: the pair loop against the rows.
 
-    python3 benchmarks/bench_coulomb.py [--sizes 256,1000,4000] [--repeats 7] [--impact]
+    python3 benchmarks/bench_coulomb.py [--sizes 256,1000,4000] [--repeats 7] [--wall] [--impact]
 
 Kernel table: one Coulomb-mode force sum (forces, U_inter, shell-intersection test) of N spheres
 on a jittered cubic lattice 2.2 r_p apart with Eq. 23's charges: ``coupling.coulomb_pair_loop``
 (each pair once, serial) against ``coupling.coulomb_rows`` (each sphere's row in SIMD lanes, the
 rows across numba's threads) on 1 thread and on all of numba's; medians of ``--repeats``, the
-two interleaved.
+two interleaved.  ``--wall`` adds the same table for the wall's point images (kappa_w = 5, the
+lattice 1.5 r_p above it): ``coupling.coulomb_images`` (serial, every sphere-image pair) against
+``coupling.coulomb_image_rows``.
 
 ``--impact`` adds, side by side, the first 0.3 ms of the 1,000-primary agglomerate's impact at
 0.2 m/s (inputs/agglomerates/agglomerate_np1000_seed1.data, callback every 20 steps): neutral,
@@ -43,25 +45,33 @@ def lattice(n, seed=1):
     return x, net_charges(exponential_surface_charges(n, 5e-6, seed), RP)
 
 
-def kernel_table(sizes, repeats):
+def kernel_table(sizes, repeats, wall=False):
     import numba
     import numpy as np
 
-    from lammps_plugin.coupling import coulomb_pair_loop, coulomb_rows
+    from lammps_plugin.coupling import coulomb_image_rows, coulomb_images, coulomb_pair_loop, coulomb_rows
 
     threads = numba.get_num_threads()
-    print(f"| N | pair loop [ms] | rows, 1 thread [ms] | rows, {threads} threads [ms] | loop / rows ({threads}) |")
+    what = "images: serial loop" if wall else "pair loop"
+    print(f"| N | {what} [ms] | rows, 1 thread [ms] | rows, {threads} threads [ms] | loop / rows ({threads}) |")
     print("|---|---|---|---|---|")
     for n in sizes:
         x, q = lattice(n)
         radii = np.full(n, RP)
+        frc = np.zeros((n, 3))
+        zw = x[:, 2].min() - 1.5 * RP
+        if wall:
+            loop, rows = coulomb_images, coulomb_image_rows
+            args = (x, q, 1.0, zw, 4.0 / 6.0, frc)
+        else:
+            loop, rows = coulomb_pair_loop, coulomb_rows
+            args = (x, q, 1.0, radii)
         t = {"loop": [], "rows1": [], "rowsP": []}
         for _ in range(repeats + 1):                         # the first round compiles / loads
-            for key, fn, nt in (("loop", coulomb_pair_loop, 1), ("rows1", coulomb_rows, 1),
-                                ("rowsP", coulomb_rows, threads)):
+            for key, fn, nt in (("loop", loop, 1), ("rows1", rows, 1), ("rowsP", rows, threads)):
                 numba.set_num_threads(nt)
                 t0 = time.perf_counter()
-                fn(x, q, 1.0, radii)
+                fn(*args)
                 t[key].append(time.perf_counter() - t0)
         numba.set_num_threads(threads)
         m = {k: 1e3 * statistics.median(v[1:]) for k, v in t.items()}
@@ -100,6 +110,7 @@ def main(argv=None):
     p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sizes", default="256,1000,4000")
     p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--wall", action="store_true")
     p.add_argument("--impact", action="store_true")
     a = p.parse_args(argv)
     try:
@@ -112,6 +123,9 @@ def main(argv=None):
         p.error(f"argument --repeats: {a.repeats}; allowed: integers >= 1")
     try:
         kernel_table(sizes, a.repeats)
+        if a.wall:
+            print()
+            kernel_table(sizes, a.repeats, wall=True)
         if a.impact:
             impact_table()
     except (KeyboardInterrupt, SystemError) as exc:

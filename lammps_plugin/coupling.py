@@ -196,6 +196,58 @@ def coulomb_images(x, q, kappa_0, wall_z, beta, frc):
     return energy
 
 
+@njit(fastmath={"reassoc", "contract", "nsz"}, error_model="numpy", cache=True)
+def _image_row(xi, yi, zi, twice_zw, X, Y, Z, q):
+    """Sums over all j of q_j (x_i - x_j')/|x_i - x_j'|^3 and q_j/|x_i - x_j'|, x_j' = (x_j, y_j,
+    2 z_w - z_j) sphere j's mirror point (``twice_zw`` = 2 z_w [m]): (fx, fy, fz, e), one SIMD loop."""
+    fx = fy = fz = e = 0.0
+    for j in range(X.shape[0]):
+        dx = xi - X[j]
+        dy = yi - Y[j]
+        dz = zi + Z[j] - twice_zw
+        u = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
+        qu = q[j] * u
+        s = qu * u * u
+        fx += s * dx
+        fy += s * dy
+        fz += s * dz
+        e += qu
+    return fx, fy, fz, e
+
+
+@njit(parallel=True, cache=True)
+def coulomb_image_rows(x, q, kappa_0, wall_z, beta, frc):
+    """:func:`coulomb_images` for many spheres: each sphere's row over all images in SIMD lanes,
+    the rows across numba's threads (reassociated: round-off ~1e-15 of the largest force from
+    the serial loop, the same bits on any number of threads).  Adds to ``frc`` [N], returns the
+    images' energy [J]."""
+    n = x.shape[0]
+    c = -beta / (4.0 * math.pi * EPS0 * kappa_0)
+    X = np.ascontiguousarray(x[:, 0])
+    Y = np.ascontiguousarray(x[:, 1])
+    Z = np.ascontiguousarray(x[:, 2])
+    e_row = np.empty(n)
+    for i in prange(n):
+        fx, fy, fz, e = _image_row(X[i], Y[i], Z[i], 2.0 * wall_z, X, Y, Z, q)
+        s = c * q[i]
+        frc[i, 0] += s * fx
+        frc[i, 1] += s * fy
+        frc[i, 2] += s * fz
+        e_row[i] = 0.5 * s * e
+    energy = 0.0
+    for i in range(n):
+        energy += e_row[i]
+    return energy
+
+
+def images(x, q, kappa_0, wall_z, beta, frc):
+    """:func:`coulomb_images` below ``COULOMB_ROWS_MIN`` spheres, :func:`coulomb_image_rows` from
+    it on (called from Python, as :func:`coulomb_pairs`)."""
+    if x.shape[0] >= COULOMB_ROWS_MIN:
+        return coulomb_image_rows(x, q, kappa_0, wall_z, beta, frc)
+    return coulomb_images(x, q, kappa_0, wall_z, beta, frc)
+
+
 @njit(cache=True)
 def lowest_over_wall(x, radii, wall_z):
     """(i, gap [m]) of the sphere (``radii`` [m]) closest to the plane z = ``wall_z``."""
@@ -210,10 +262,10 @@ def lowest_over_wall(x, radii, wall_z):
 
 def coulomb_forces(x, q, kappa_0, wall_z, beta):
     """(forces [N], U_inter [J]) of :func:`coulomb_pairs` and, for beta != 0, the wall's images
-    (:func:`coulomb_images`)."""
+    (:func:`images`)."""
     frc, energy, _, _, _, _ = coulomb_pairs(x, q, kappa_0, np.zeros(x.shape[0]))
     if beta != 0.0:
-        energy += coulomb_images(x, q, kappa_0, wall_z, beta, frc)
+        energy += images(x, q, kappa_0, wall_z, beta, frc)
     return frc, energy
 
 
@@ -247,11 +299,17 @@ def coulomb_update(x, tag, order, ids, q, kappa_0, radii, pos, f, wall_z, beta):
 
 
 def coulomb_update_rows(x, tag, order, ids, q, kappa_0, radii, pos, f, wall_z, beta):
-    """:func:`coulomb_update` with :func:`coulomb_rows` (from ``COULOMB_ROWS_MIN`` spheres on)."""
+    """:func:`coulomb_update` with :func:`coulomb_rows` and :func:`coulomb_image_rows` (from
+    ``COULOMB_ROWS_MIN`` spheres on)."""
     if not gather(x, tag, order, ids, pos):
         return -2, -1, -1, 0.0, 0.0
     frc, energy, bi, bj, best, gap = coulomb_rows(pos, q, kappa_0, radii)
-    return coulomb_finish(pos, q, kappa_0, radii, f, order, wall_z, beta, frc, energy, bi, bj, best, gap)
+    if beta != 0.0 and gap >= 0.0:
+        k, wgap = lowest_over_wall(pos, radii, wall_z)
+        if wgap <= 0.0:
+            return -5, k, -1, pos[k, 2] - wall_z, 0.0
+        energy += coulomb_image_rows(pos, q, kappa_0, wall_z, beta, frc)
+    return coulomb_finish(pos, q, kappa_0, radii, f, order, wall_z, 0.0, frc, energy, bi, bj, best, gap)
 
 
 @njit(cache=True)
