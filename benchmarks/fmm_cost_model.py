@@ -2,6 +2,7 @@
 """Where a sphere's far-field work goes: operation counts of the FMM's interactions (a table).
 
     python3 benchmarks/fmm_cost_model.py [--sizes 50,2000] [--leaves 2,4,8] [--thetas 0.25,0.32,0.38,0.44]
+    python3 benchmarks/fmm_cost_model.py --cell-degrees [--sizes 1000]
 
 For packed balls (bem/testing.py:packed_ball, r_p = 10 um), 392 nodes (L = 13, local degree
 14), truncation tolerance 1e-5: the dual-tree traversal of bem/fmm.py at each leaf size and
@@ -10,6 +11,12 @@ choose; an interaction costs ~ 2 (max(p, q) + 1)^3 (the four rotations) + (min +
 (the axial shift).  Printed per sphere, in units of one contact pair (p = 13, q = 14): the M2L
 (cell to cell, shared by the target cell's spheres), the near field's sphere pairs and its
 leaves taken whole.  theta > tol^(1/(L+1)) = 0.44 would break the tolerance at degree L.
+
+``--cell-degrees``: the treecode (bem/spheretree.py, leaves of 8) for the truncated polarization
+models L = 5 (72 nodes) and L = 2 (18 nodes) if the cells carried their series at a degree L_c > L
+(accepted at theta = tol^(1/(L_c+1))) instead of at L: per sphere, the sphere pairs and cells taken,
+and the cost in contact pairs of the full model, each interaction with a fixed 300 units on top
+(the ~0.2 us a pair translation costs even at degree 1, against ~5-7 us a contact pair).
 """
 from __future__ import annotations
 
@@ -25,10 +32,11 @@ from lammps_plugin.cli import Parser  # noqa: E402  one-line errors, exit 2
 L, Q, TOL = 13, 14, 1e-5
 
 
-def degrees(ai, aj, D):
-    """(p, q) of translate._m2l_target for target scale ai, source scale aj, distance D."""
+def degrees(ai, aj, D, L=L, Q=Q, cap=None):
+    """(p, q) of translate._m2l_target for target scale ai, source scale aj, distance D (sources
+    of degree ``cap``, default L; targets of degree L, locals Q)."""
     lt = np.log(TOL)
-    p, q = L, Q
+    p, q = (L if cap is None else cap), Q
     rp = aj / (D - ai)
     if rp < 1:
         p = min(p, max(int(np.ceil(lt / np.log(rp))) - 1, 1))
@@ -68,11 +76,49 @@ def per_sphere(n, leaf, theta, stride=7):
     return m2l / unit, pairs / len(targets) / unit, cells / len(targets) / unit
 
 
+FIXED = 300
+
+
+def cell_degrees(n, models=((13, (13,)), (5, (5, 7, 9, 11, 13)), (2, (2, 7, 9, 11, 13))), stride=5):
+    """Rows (L, L_c, theta, pairs, cells, cost per sphere in contact pairs) of the treecode's
+    sources for a packed ball of n spheres (every ``stride``-th sphere as target)."""
+    from lammps_plugin.bem import spheretree
+    from lammps_plugin.bem.testing import packed_ball
+
+    a = 10e-6
+    c = packed_ball(n, a, seed=1)
+    t = spheretree.build_tree(c, np.full(n, a))
+    nc = len(t.z)
+    unit = cost(L, Q) + FIXED
+    rows = []
+    for Lm, cells in models:
+        for Lc in cells:
+            theta = spheretree.acceptance(Lc, TOL)
+            tot = npair = ncell = 0.0
+            idx, stack = np.empty(n + nc, np.int64), np.empty(8 * nc + 8, np.int64)
+            targets = range(0, n, stride)
+            for i in targets:
+                k = spheretree._sources(i, c[i], a, n, t.z, t.R, t.perm, t.first, t.count, t.child0,
+                                        t.nchild, theta, idx, stack)
+                for j in idx[:k]:
+                    if j < n:
+                        pq = degrees(a, a, np.linalg.norm(c[i] - c[j]), Lm, Lm + 1)
+                        npair += 1
+                    else:
+                        pq = degrees(a, t.R[j - n], np.linalg.norm(c[i] - t.z[j - n]), Lm, Lm + 1, Lc)
+                        ncell += 1
+                    tot += cost(*pq) + FIXED
+            m = len(targets)
+            rows.append((Lm, Lc, theta, npair / m, ncell / m, tot / m / unit))
+    return rows
+
+
 def main(argv=None):
     p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sizes", default="50,2000")
     p.add_argument("--leaves", default="2,4,8")
     p.add_argument("--thetas", default="0.25,0.32,0.38,0.44")
+    p.add_argument("--cell-degrees", action="store_true")
     a = p.parse_args(argv)
     try:
         sizes = [int(v) for v in a.sizes.split(",")]
@@ -86,6 +132,17 @@ def main(argv=None):
         p.error(f"argument --leaves: {min(leaves)}; allowed: integers >= 1")
     if not all(0 < t <= 0.7 for t in thetas):
         p.error(f"argument --thetas: {a.thetas}; allowed: numbers in (0, 0.7]")
+    if a.cell_degrees:
+        print("| N | L | cell degree | θ | sphere pairs | cells | cost (contact pairs per sphere) |")
+        print("|---|---|---|---|---|---|---|")
+        try:
+            for n in sizes:
+                for Lm, Lc, th, npair, ncell, c in cell_degrees(n):
+                    print(f"| {n:,} | {Lm} | {Lc} | {th:.3f} | {npair:.0f} | {ncell:.0f} | {c:.1f} |", flush=True)
+        except KeyboardInterrupt:
+            print("error: interrupted; the rows above are complete", file=sys.stderr)
+            return 130
+        return 0
     print("| N | leaf | θ | M2L | near pairs | near leaves | total (contact pairs per sphere) |")
     print("|---|---|---|---|---|---|---|")
     try:
