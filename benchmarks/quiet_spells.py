@@ -31,8 +31,11 @@ def spells(path: Path) -> tuple[float, float, float]:
         rows = list(csv.DictReader(fh))
     if not rows or not {"t_s", "n_agg", "n_id", "n_op"} <= set(rows[0]):
         raise ValueError(f"{path}: not an N_agg series (columns t_s,n_agg,n_id,n_op)")
-    t = [float(r["t_s"]) for r in rows]
-    state = [(r["n_agg"], r["n_id"], r["n_op"]) for r in rows]
+    try:
+        t = [float(r["t_s"]) for r in rows]
+        state = [(int(r["n_agg"]), int(r["n_id"]), int(r["n_op"])) for r in rows]
+    except (TypeError, ValueError):
+        raise ValueError(f"{path}: a row is cut or not numbers (columns t_s,n_agg,n_id,n_op)") from None
     longest, when = 0.0, float("nan")
     last_change = t[0]
     for k in range(1, len(rows)):
