@@ -58,7 +58,7 @@ def parse(argv):
     p.add_argument("--list-vars", action="store_true", help="print the deck's variables and exit")
     p.add_argument("--checkpoint-every", type=int, default=10, metavar="CHUNKS",
                    help="write a restartable checkpoint every CHUNKS progress chunks (1 %% of the run "
-                        "each; 0 = only at Ctrl-C; default 10)")
+                        "each) and every 15 min of wall time; 0 = only at Ctrl-C; default 10")
     p.add_argument("--resume", action="store_true",
                    help="continue the killed or interrupted run in --out from its last checkpoint, with its "
                         "variables (-var tmax T may move its end)")

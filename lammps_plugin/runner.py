@@ -2,8 +2,9 @@
 
 The deck is fed to LAMMPS line by line (``&`` continuations joined); every
 top-level ``run N`` is split into chunks so that a progress bar (tqdm) can
-follow it, which changes nothing in the trajectory (``pre no post no`` after
-the first chunk; a ``fix halt`` that fires ends the chunk loop).  Before the
+follow it, and a slow chunk into pieces of ~``PIECE_SECONDS``, which changes nothing
+in the trajectory (``pre no post no`` after the first piece; a ``fix halt`` that
+fires ends the chunk loop).  Before the
 first run the inputs are checked: unknown variables, missing data files, a
 time step above 2 % of the collision time, overlapping particles.
 Each run folder receives ``log.lammps``, the deck's dumps and ``summary.json``.
@@ -701,6 +702,17 @@ def _resolve_contact(variables: dict, values: dict, accepted: dict, verbose: boo
 RESUME_MAY_CHANGE = ("tmax",)
 #: the most steps one LAMMPS `run` command takes (its N is a 32-bit int): longer runs are chunked
 MAX_RUN_STEPS = 2**31 - 1
+#: the longest one LAMMPS `run` command should take [s, wall]: a chunk whose steps are slow (a
+#: BEM-heavy or very large scene: 1 % of a 20 ms run of 1,000 polarizable spheres is ~0.5 h) is
+#: run in pieces of about this length, so that a neutral run answers Ctrl-C, the progress bar
+#: moves and time-based checkpoints are taken within it.  Pieces change nothing in the trajectory
+#: (``pre no post no``); the stop rule still looks only at chunk ends.
+PIECE_SECONDS = 30.0
+#: steps of a run's first `run` command, which measures how long a step takes
+FIRST_PIECE = 1000
+#: with checkpoints on, also one whenever this much wall time [s] has passed since the last
+#: (a kill loses at most this much of a long run, whatever its chunks cost)
+CHECKPOINT_SECONDS = 900.0
 SETTLE_KE_RTOL = 1e-3
 SETTLE_KE_FLOOR = 1e-9  # relative to the first recorded kinetic energy (a body at rest)
 
@@ -751,22 +763,37 @@ def _chunked_run(lmp, nsteps: int, extra: str, chunks: int, progress: bool, sett
     done = 0
     step0 = int(lmp.get_thermo("step"))
     bar = tqdm(total=nsteps, unit="step", disable=not progress, leave=False, mininterval=1.0)
+    # steps of one `run` command: the chunk, or less once steps are found slow (the first
+    # command measures with at most FIRST_PIECE steps)
+    piece = min(size, FIRST_PIECE)
     try:
         while done < nsteps:
             if stopping():
                 _interrupt(lmp, saver)
             n = min(size, nsteps - done)
-            flags = "" if done == 0 else " pre no"
-            post = " post no" if done + n < nsteps else ""
-            lmp.command(f"run {n}{flags}{post}{extra}")
-            if stopping():
-                _interrupt(lmp, saver)
-            if check is not None:
-                check()
-            advanced = int(lmp.get_thermo("step")) - step0 - done
-            done += advanced
-            bar.update(advanced)
-            if advanced < n:  # a fix halt fired
+            ran = 0
+            while ran < n:
+                m = min(piece, n - ran)
+                flags = "" if done + ran == 0 else " pre no"
+                post = " post no" if done + ran + m < nsteps else ""
+                t0 = time.perf_counter()
+                lmp.command(f"run {m}{flags}{post}{extra}")
+                wall = time.perf_counter() - t0
+                if stopping():
+                    _interrupt(lmp, saver)
+                if check is not None:
+                    check()
+                advanced = int(lmp.get_thermo("step")) - step0 - done - ran
+                ran += advanced
+                bar.update(advanced)
+                if advanced < m:  # a fix halt fired
+                    break
+                # every rank the same piece (the wall times differ): rank 0's
+                piece = ranks.bcast(max(1, min(size, int(m * PIECE_SECONDS / wall))) if wall > 0 else size)
+                if ran < n and saver is not None:
+                    saver.if_due()
+            done += ran
+            if ran < n:
                 break
             if saver is not None:
                 saver.chunk_done()
@@ -912,10 +939,21 @@ class _Checkpointer:
         self.start_step = start_step            # the step the whole run began at
         self.t_origin = time.perf_counter() if t_origin is None else t_origin   # its wall-clock origin
         self.resumable = resumable              # the deck takes `resume` (inputs/impact.lmp does)
+        from .parallel import World
+        self.ranks = ranks or World(None)
+        self.last = time.perf_counter()         # the last checkpoint's wall time (or the start's)
 
     def chunk_done(self):
         self.count += 1
         if self.every > 0 and self.count % self.every == 0:
+            self.write()
+        else:
+            self.if_due()
+
+    def if_due(self):
+        """A checkpoint if checkpoints are on and ``CHECKPOINT_SECONDS`` of wall time have passed
+        since the last one (or the start); rank 0's clock decides for all ranks."""
+        if self.every > 0 and self.ranks.bcast(time.perf_counter() - self.last >= CHECKPOINT_SECONDS):
             self.write()
 
     def write(self):
@@ -923,6 +961,7 @@ class _Checkpointer:
         # checkpoint.json (replaced atomically) points to them; then the older ones go: a kill
         # at any moment leaves one complete, consistent checkpoint.  LAMMPS runs in the run
         # folder: files by their own names (a folder path with a space would split the command)
+        self.last = time.perf_counter()
         step = int(self.lmp.get_thermo("step"))
         restart, bem_state = f"checkpoint.{step}.restart", f"bem_state.{step}.npz"
         self.lmp.command(f"write_restart {restart}")    # collective; one file, any rank count reads it
