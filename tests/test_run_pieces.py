@@ -39,7 +39,7 @@ def test_pieces_change_nothing(tmp_path, monkeypatch):
 def test_a_long_run_checkpoints_by_wall_time(tmp_path, monkeypatch):
     """One chunk, checkpoints every 1,000 chunks (never by count), CHECKPOINT_SECONDS 0: a
     checkpoint is written between the pieces all the same (the log's write_restart commands),
-    the last at the end; checkpoints off (checkpoint_every 0): none."""
+    the last at the end; checkpoints off (checkpoint_every 0): none, and the same end state."""
     monkeypatch.setattr(runner, "FIRST_PIECE", 500)
     monkeypatch.setattr(runner, "PIECE_SECONDS", 2e-3)
     monkeypatch.setattr(runner, "CHECKPOINT_SECONDS", 0.0)
@@ -54,3 +54,6 @@ def test_a_long_run_checkpoints_by_wall_time(tmp_path, monkeypatch):
     assert list((out).glob("checkpoint.*.restart")) == [out / ck["restart"]]     # the older ones gone
     run_deck(INPUTS_DIR / "impact.lmp", v, tmp_path / "off", progress=False, chunks=1, checkpoint_every=0)
     assert not list((tmp_path / "off").glob("checkpoint*"))
+    # a checkpoint (write_restart re-initializes LAMMPS) leaves the trajectory as it is: which
+    # steps get one depends on the wall clock, the run must not
+    np.testing.assert_array_equal(final_frame(out)[1], final_frame(tmp_path / "off")[1])
