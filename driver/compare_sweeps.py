@@ -113,4 +113,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from lammps_plugin.cli import run_main
+
+    sys.exit(run_main(main))

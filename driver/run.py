@@ -165,4 +165,6 @@ def _quoted(path) -> str:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from lammps_plugin.cli import run_main
+
+    sys.exit(run_main(main))

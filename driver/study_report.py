@@ -633,4 +633,6 @@ def _tables(out: Path) -> list[str]:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from lammps_plugin.cli import run_main
+
+    sys.exit(run_main(main))

@@ -211,4 +211,6 @@ def _dry_run(plan) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from lammps_plugin.cli import run_main
+
+    sys.exit(run_main(main))

@@ -14,6 +14,22 @@ import re
 import sys
 
 
+def run_main(main) -> int:
+    """``sys.exit(run_main(main))`` for a command line: a reader of its output that goes away
+    (``sweep.py --dry-run | head -2``) ends it quietly, as Unix tools end, instead of with a
+    BrokenPipeError traceback (exit 141, 128 + SIGPIPE, what a shell reports for such a tool)."""
+    import os
+
+    try:
+        rc = main()
+        sys.stdout.flush()
+        return rc
+    except BrokenPipeError:
+        # the interpreter flushes stdout once more at exit: point it at /dev/null first
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+
+
 def say(line: str) -> None:
     """One error line on stderr (newlines inside a message are folded: one line, always)."""
     print("error: " + " ".join(str(line).split()), file=sys.stderr, flush=True)

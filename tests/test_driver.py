@@ -196,3 +196,15 @@ def test_an_electrostatics_variable_of_a_neutral_run_is_refused(tmp_path, args, 
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [f"error: {msg}" + proc.stderr.split(msg, 1)[1].strip()]
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("args", [["driver/run.py", "--list-vars"],
+                                  ["driver/sweep.py", "inputs/sweeps/big_kp10.json", "--dry-run"]])
+def test_a_reader_that_goes_away_ends_a_listing_quietly(args):
+    """`... | head -1`: stdout's reader closes before the listing is written; the command ends
+    as a Unix tool does (exit 141, nothing on stderr), not with a BrokenPipeError traceback."""
+    proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()                                  # before the interpreter has even started
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 141, err.decode()
+    assert b"Traceback" not in err and err.strip() == b""
