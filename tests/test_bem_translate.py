@@ -219,3 +219,31 @@ def test_turned_warm_start_saves_iterations():
     assert its[0.2, "turned"] <= its[0.2, "lab"] - 2
     Fm = np.abs(forces[0.2, "lab"]).max()
     assert np.abs(forces[0.2, "turned"] - forces[0.2, "lab"]).max() <= 1e-3 * Fm
+
+
+def test_written_out_rotations_are_the_csr_products_and_up_to_date():
+    """rotations90 (generated) is what gen_rotations writes today, and its J, J^T turns equal the
+    CSR products of sparse_tables to round-off at every degree it covers; above it the
+    translations' _rot_j falls back to the CSR product."""
+    from lammps_plugin.bem import gen_rotations, rotations90
+
+    assert gen_rotations.TARGET.read_text() == gen_rotations.source()
+    top = rotations90.LMAX_UNROLLED
+    Jp, Jc, Jv, Tp, Tc, Tv, _ = translate.sparse_tables(top - 1)   # the same quadrature (degree top)
+    rng = np.random.default_rng(3)
+    for lmax in range(1, top + 1):
+        v = rng.normal(size=(top + 4) ** 2)
+        for fast, ptr, col, val in ((rotations90.rot_j, Jp, Jc, Jv), (rotations90.rot_jt, Tp, Tc, Tv)):
+            a, b, t = v.copy(), v.copy(), np.empty_like(v)
+            fast(a, t, lmax)
+            translate._srot(b, t, lmax, ptr, col, val)
+            assert np.abs(a - b).max() <= 1e-14 * np.abs(v).max(), lmax
+            n = (lmax + 1) ** 2
+            assert np.array_equal(a[n:], v[n:]) and a[0] == v[0]        # other degrees untouched
+    Jp, Jc, Jv = translate.sparse_tables(top + 2)[:3]
+    for lmax in (top + 1, top + 2):                                     # the CSR fallback
+        v = rng.normal(size=(top + 4) ** 2)
+        a, b, t = v.copy(), v.copy(), np.empty_like(v)
+        translate._rot_j(a, t, lmax, Jp, Jc, Jv)
+        translate._srot(b, t, lmax, Jp, Jc, Jv)
+        assert np.array_equal(a, b)

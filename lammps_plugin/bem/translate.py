@@ -33,6 +33,7 @@ import numpy as np
 from numba import njit, prange
 
 from .mesh import real_sph_harm, sphere_grid
+from .rotations90 import LMAX_UNROLLED, rot_j, rot_jt
 
 
 def _rot_op_blocks(L, M):
@@ -205,17 +206,17 @@ def axis_frame(s0, s1, s2, n, cm, sm, cbm, sbm):
 def to_axis(v, n, cm, sm, cbm, sbm, tmp, Jp, Jc, Jv, Tp, Tc, Tv):
     """Coefficients (degrees <= n) in the frame whose z axis is s (:func:`axis_frame`)."""
     _zrot(v, n, cm, sm, 1.0)
-    _srot(v, tmp, n, Tp, Tc, Tv)
+    _rot_jt(v, tmp, n, Tp, Tc, Tv)
     _zrot(v, n, cbm, sbm, 1.0)
-    _srot(v, tmp, n, Jp, Jc, Jv)
+    _rot_j(v, tmp, n, Jp, Jc, Jv)
 
 
 @njit(fastmath=True, inline="always")
 def from_axis(v, n, cm, sm, cbm, sbm, tmp, Jp, Jc, Jv, Tp, Tc, Tv):
     """The inverse of :func:`to_axis`."""
-    _srot(v, tmp, n, Tp, Tc, Tv)
+    _rot_jt(v, tmp, n, Tp, Tc, Tv)
     _zrot(v, n, cbm, sbm, -1.0)
-    _srot(v, tmp, n, Jp, Jc, Jv)
+    _rot_j(v, tmp, n, Jp, Jc, Jv)
     _zrot(v, n, cm, sm, -1.0)
 
 
@@ -238,6 +239,25 @@ def _srot(v, tmp, lmax, ptr, col, val):
         for t in range(ptr[r], ptr[r + 1]):
             s += val[t] * tmp[col[t]]
         v[r] = s
+
+
+@njit(fastmath=True, inline="always")
+def _rot_j(v, tmp, lmax, Jp, Jc, Jv):
+    """v <- J v on degrees 1..lmax: written out (:mod:`.rotations90`) up to its degree, else
+    the CSR product :func:`_srot`."""
+    if lmax <= LMAX_UNROLLED:
+        rot_j(v, tmp, lmax)
+    else:
+        _srot(v, tmp, lmax, Jp, Jc, Jv)
+
+
+@njit(fastmath=True, inline="always")
+def _rot_jt(v, tmp, lmax, Tp, Tc, Tv):
+    """v <- J^T v on degrees 1..lmax (:func:`_rot_j`)."""
+    if lmax <= LMAX_UNROLLED:
+        rot_jt(v, tmp, lmax)
+    else:
+        _srot(v, tmp, lmax, Tp, Tc, Tv)
 
 
 @njit(fastmath=True, cache=True)
@@ -301,14 +321,14 @@ def _m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, pcap, nsph, log_tol
             va[k] = A[j, k]
         # forward rotation: Zrot(alpha), J^T, Zrot(beta), J
         _zrot(va, p, cm, sm, 1.0)
-        _srot(va, tmp, p, Tp, Tc, Tv)
+        _rot_jt(va, tmp, p, Tp, Tc, Tv)
         cbm[0] = 1.0
         sbm[0] = 0.0
         for m in range(1, mx + 1):
             cbm[m] = cbm[m - 1] * cb - sbm[m - 1] * sb
             sbm[m] = sbm[m - 1] * cb + cbm[m - 1] * sb
         _zrot(va, p, cbm, sbm, 1.0)
-        _srot(va, tmp, p, Jp, Jc, Jv)
+        _rot_j(va, tmp, p, Jp, Jc, Jv)
         # scale (a_j/D)^(l+1)
         tj = aj / D
         s = tj
@@ -338,9 +358,9 @@ def _m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, pcap, nsph, log_tol
                 if m > 0:
                     vb[n * n + n - m] = pw[n] * sn
         # back rotation: J^T, Zrot(-beta), J, Zrot(-alpha)
-        _srot(vb, tmp, q, Tp, Tc, Tv)
+        _rot_jt(vb, tmp, q, Tp, Tc, Tv)
         _zrot(vb, q, cbm, sbm, -1.0)
-        _srot(vb, tmp, q, Jp, Jc, Jv)
+        _rot_j(vb, tmp, q, Jp, Jc, Jv)
         _zrot(vb, q, cm, sm, -1.0)
         for k in range((q + 1) * (q + 1)):
             acc[k] += vb[k]
@@ -530,10 +550,10 @@ def rotate_coefficients(C, R, L, Jp, Jc, Jv, Tp, Tc, Tv, out):
             v[k] = C[i, k]
         for ang, step in ((a, 0), (b, 1), (c, 2)):
             if step == 1:
-                _srot(v, tmp, L, Tp, Tc, Tv)
+                _rot_jt(v, tmp, L, Tp, Tc, Tv)
             _multiples(np.cos(ang), np.sin(ang), L, cm, sm)
             _zrot(v, L, cm, sm, 1.0)
             if step == 1:
-                _srot(v, tmp, L, Jp, Jc, Jv)
+                _rot_j(v, tmp, L, Jp, Jc, Jv)
         for k in range(nc):
             out[i, k] = v[k]
