@@ -28,7 +28,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from lammps_plugin.cli import Parser, is_interrupt  # noqa: E402  one-line errors, exit 2
+from lammps_plugin.cli import Parser, interruptible  # noqa: E402  one-line errors, exit 2
 
 RP = 10e-6
 
@@ -121,19 +121,15 @@ def main(argv=None):
         p.error(f"argument --sizes: {a.sizes!r}; allowed: comma-separated integers >= 2")
     if a.repeats < 1:
         p.error(f"argument --repeats: {a.repeats}; allowed: integers >= 1")
-    try:
+
+    def tables():
         kernel_table(sizes, a.repeats)
         if a.wall:
             print()
             kernel_table(sizes, a.repeats, wall=True)
         if a.impact:
             impact_table()
-    except (KeyboardInterrupt, SystemError) as exc:
-        if not is_interrupt(exc):
-            raise
-        print("error: interrupted", file=sys.stderr)
-        return 130
-    return 0
+    return interruptible(tables)
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from lammps_plugin.cli import Parser, is_interrupt  # noqa: E402  one-line errors, exit 2
+from lammps_plugin.cli import Parser, interruptible  # noqa: E402  one-line errors, exit 2
 
 DATA = {50: "agglomerate_seed1.data", 500: "agglomerate_np500_seed1.data", 1000: "agglomerate_np1000_seed1.data"}
 
@@ -163,23 +163,20 @@ def main(argv=None):
         sizes = []
     if not sizes or any(s not in DATA for s in sizes):
         p.error(f"argument --sizes: {a.sizes!r}; allowed: a comma-separated choice of {', '.join(map(str, DATA))}")
-    try:
-        rotation_table(a.repeats)
+    with tempfile.TemporaryDirectory() as tmp:
+        old = None
         if a.against:
-            with tempfile.TemporaryDirectory() as tmp:
-                try:
-                    old_t, old_s = import_revision(a.against, Path(tmp))
-                except ValueError as exc:
-                    p.error(str(exc))
-                pair_table(old_t, a.repeats)
-                update_table(old_s, sizes, max(1, a.repeats // 2))
-    except (KeyboardInterrupt, SystemError) as exc:
-        if not is_interrupt(exc):
-            raise
-        print("error: interrupted", file=sys.stderr)
-        return 130
-    return 0
+            try:
+                old = import_revision(a.against, Path(tmp))
+            except ValueError as exc:
+                p.error(str(exc))
 
+        def tables():
+            rotation_table(a.repeats)
+            if old is not None:
+                pair_table(old[0], a.repeats)
+                update_table(old[1], sizes, max(1, a.repeats // 2))
+        return interruptible(tables)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -22,7 +22,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from lammps_plugin.cli import Parser, is_interrupt  # noqa: E402  one-line errors, exit 2
+from lammps_plugin.cli import Parser, interruptible  # noqa: E402  one-line errors, exit 2
 
 RP = 10e-6
 
@@ -82,14 +82,7 @@ def main(argv=None):
     data = Path(a.data)
     if not data.is_file():
         p.error(f"argument --data: {data} is not a file; allowed: a LAMMPS data file of an agglomerate")
-    try:
-        table(data, npatches, a.updates)
-    except (KeyboardInterrupt, SystemError) as exc:
-        if not is_interrupt(exc):
-            raise
-        print("error: interrupted", file=sys.stderr)
-        return 130
-    return 0
+    return interruptible(lambda: table(data, npatches, a.updates))
 
 
 if __name__ == "__main__":

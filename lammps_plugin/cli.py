@@ -62,6 +62,20 @@ class Parser(argparse.ArgumentParser):
         self.exit(2)
 
 
+def interruptible(body) -> int:
+    """``return interruptible(lambda: ...)`` in a benchmark's main: 0 when ``body`` ends, and
+    Ctrl-C (also inside a numba kernel, :func:`is_interrupt`) one line, ``error: interrupted``,
+    exit 130; the rows printed so far stay complete."""
+    try:
+        body()
+    except (KeyboardInterrupt, SystemError) as exc:
+        if not is_interrupt(exc):
+            raise
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
 def is_interrupt(exc: BaseException) -> bool:
     """Ctrl-C, also when it arrived inside a compiled numba call (numba then raises SystemError
     "returned a result with an exception set" with the KeyboardInterrupt as its context)."""
