@@ -788,8 +788,11 @@ def _chunked_run(lmp, nsteps: int, extra: str, chunks: int, progress: bool, sett
                 bar.update(advanced)
                 if advanced < m:  # a fix halt fired
                     break
-                # every rank the same piece (the wall times differ): rank 0's
-                piece = ranks.bcast(max(1, min(size, int(m * PIECE_SECONDS / wall))) if wall > 0 else size)
+                # the next piece: ~PIECE_SECONDS at this piece's speed, but at most twice this one
+                # (a run that slows down, as at an impact after free flight, is caught within a
+                # piece); every rank the same (the wall times differ): rank 0's
+                fit = int(m * PIECE_SECONDS / wall) if wall > 0 else size
+                piece = ranks.bcast(max(1, min(size, 2 * m, fit)))
                 if ran < n and saver is not None:
                     saver.if_due()
             done += ran
