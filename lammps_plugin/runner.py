@@ -734,7 +734,9 @@ def _settled(history, window: float) -> bool:
 
 def _chunked_run(lmp, nsteps: int, extra: str, chunks: int, progress: bool, settle_window: float = 0.0,
                  check=None, saver=None, stop=None, ranks=None) -> int:
-    """Run ``nsteps`` in chunks (progress bar); stop early on ``fix halt`` or, with
+    """Run ``nsteps`` in chunks (progress bar), each as LAMMPS `run` commands ("pieces") of
+    ~``PIECE_SECONDS`` (at most the chunk, at most twice the piece before); stop early on
+    ``fix halt`` or, with
     ``settle_window`` > 0 [s] and a deck that defines ``ncontacts`` and ``erot``, once
     nothing changes any more (:func:`_settled`) — but never before the agglomerate has
     reached the wall, where the deck says where that is (``wall_hit``, an equal-style
