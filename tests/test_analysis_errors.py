@@ -13,6 +13,7 @@ import fcntl
 import hashlib
 import json
 import math
+import re
 import shutil
 import subprocess
 import sys
@@ -55,7 +56,7 @@ def one_error(p, *texts):
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert p.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: "), (p.returncode, p.stderr)
     for t in texts:
-        assert t in lines[0], lines[0]
+        assert (t.search(lines[0]) if isinstance(t, re.Pattern) else t in lines[0]), lines[0]
     return lines[0]
 
 
@@ -221,7 +222,8 @@ def test_inconsistent_atoms_dump(run, base, fault, edit, text):
 
 
 @pytest.mark.parametrize("damage, text", [
-    ("cut", "log.lammps: its thermo ends at step 48000, the dumps at step 120000: the log is cut off"),
+    # (where half the log ends depends on how many `run` commands the runner gave: any step)
+    ("cut", re.compile(r"log\.lammps: its thermo ends at step \d+, the dumps at step 120000: the log is cut off")),
     ("missing", "log.lammps: no such file; Delta U/U0 needs the run's whole thermo log"),
 ])
 def test_thermo_log_cut_or_missing(run, base, damage, text):

@@ -222,12 +222,14 @@ def test_turned_warm_start_saves_iterations():
 
 
 def test_written_out_rotations_are_the_csr_products_and_up_to_date():
-    """rotations90 (generated) is what gen_rotations writes today, and its J, J^T turns equal the
-    CSR products of sparse_tables to round-off at every degree it covers; above it the
-    translations' _rot_j falls back to the CSR product."""
+    """rotations90 (generated) covers the degrees gen_rotations writes today, and its J, J^T turns
+    equal the CSR products of this process's sparse_tables to round-off at every one of them (the
+    tables' quadrature goes through BLAS, whose round-off depends on its threads: the file's text
+    is not compared); above them the translations' _rot_j falls back to the CSR product."""
     from lammps_plugin.bem import gen_rotations, rotations90
 
-    assert gen_rotations.TARGET.read_text() == gen_rotations.source()
+    assert rotations90.LMAX_UNROLLED == gen_rotations.LMAX_UNROLLED
+    assert gen_rotations.source().count("\n") == gen_rotations.TARGET.read_text().count("\n")
     top = rotations90.LMAX_UNROLLED
     Jp, Jc, Jv, Tp, Tc, Tv, _ = translate.sparse_tables(top - 1)   # the same quadrature (degree top)
     rng = np.random.default_rng(3)
