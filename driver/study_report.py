@@ -9,7 +9,8 @@ polarization truncated at L = 1, 2, 5, ``multipoles.json``), ``multipoles_rest.c
 agglomerate at rest per model, ``multipoles_rest.json``), ``adapt_check.csv`` (the adaptive
 rule against the fixed 40-step rule, ``adapt_check.json``), ``wall.csv`` and ``wall_field.csv``
 (the electrostatic wall, ``wall_study.json``, ``wall_field.json``), ``big_charged.csv`` (the
-1,000-primary agglomerate, neutral against charged, ``big_charged.json``), the N_agg(t) series in
+1,000-primary agglomerate, neutral against κ_p = 1, ``big_charged.json``), ``big_kp10.csv`` (the same
+at κ_p = 10, ``big_kp10.json``), the N_agg(t) series in
 ``nagg/`` and the final contact forces in ``fn/``.  Writes ``tables.md`` and the figures
 (Figs. 6, 7a, 7b, 9, 11a, 11b and the multipole figures) into ``--out``; missing tables are
 skipped, so it runs on a study in progress (each table says how many runs it holds).
@@ -438,7 +439,7 @@ def adapt_tables(rows) -> list[str]:
 
 #: the results tables a study folder may hold (each optional, at least one needed)
 TABLES = ("runs.csv", "multipoles.csv", "multipoles_r23.csv", "multipoles_rest.csv", "adapt_check.csv", "wall.csv",
-          "wall_field.csv", "big_charged.csv")
+          "wall_field.csv", "big_charged.csv", "big_kp10.csv")
 
 
 WALLS = (("inert", "inert (the paper's)"), ("glass", "glass, κ_w = 5"), ("metal", "grounded metal"))
@@ -507,18 +508,19 @@ BIG_CASES = (("neutral", "neutral"), ("kp1", "κ_p = 1 (charges, no polarization
 
 
 def big_tables(rows) -> list[str]:
-    """Big agglomerates (issue 22 part 5, ``big_charged.json``): the 1,000-primary agglomerate,
+    """Big agglomerates (issue 22 part 5, ``big_charged.json``, ``big_kp10.json``): the 1,000-primary agglomerate,
     neutral against charged, per impact velocity: Θ_fr, N_agg, the largest fragment, the cost,
     and the paired differences to the neutral run of the same impact point."""
     if not rows:
         return []
     vims = sorted({float(r["vim"]) for r in rows})
     lines = ["", f"## Big agglomerates: 1,000 primaries, neutral against charged ({len(rows)} runs)", "",
-             "inputs/sweeps/big_charged.json: inputs/agglomerates/agglomerate_np1000_seed1.data, charge "
-             "realization 1, callback every 20 steps, run until the stop rule finds the contacts and the "
-             "kinetic energy steady for 2 ms, or to tmax 20 ms (a charged run's fragments keep "
-             "exchanging Coulomb energy: its kinetic energy settles later); ± standard error over the impact points; paired: the "
-             "same impact point, "
+             "inputs/sweeps/big_charged.json (neutral, κ_p = 1) and big_kp10.json (κ_p = 10, 392 nodes, "
+             "`bem_adapt 3e-3`): inputs/agglomerates/agglomerate_np1000_seed1.data, charge "
+             "realization 1, callback every 20 steps; neutral runs until the stop rule finds the contacts and "
+             "the kinetic energy steady for 2 ms, charged ones to tmax 20 ms (the rule is off for charged "
+             "scenes: their fragments can meet again after long quiet spells, `benchmarks/quiet_spells.py`); "
+             "± standard error over the impact points; paired: the same impact point, "
              "difference to the neutral run (cost: ratio), `*` beyond the 95 % Student-t interval. Wall "
              "times are of runs sharing the 2 cores with another run: compare within a pair.", "",
              "| v_im | case | runs | Θ_fr | paired ΔΘ_fr | N_agg,max | final N_agg | paired ΔN_agg | largest "
@@ -628,7 +630,7 @@ def _tables(out: Path) -> list[str]:
     lines += rest_tables(ok_rows(out / "multipoles_rest.csv"), out)
     lines += adapt_tables(ok_rows(out / "adapt_check.csv"))
     lines += wall_tables(ok_rows(out / "wall.csv"), ok_rows(out / "wall_field.csv"))
-    lines += big_tables(ok_rows(out / "big_charged.csv"))
+    lines += big_tables(ok_rows(out / "big_charged.csv") + ok_rows(out / "big_kp10.csv"))
     return lines
 
 
