@@ -6,7 +6,8 @@ For each ordered pair (target i, source j), d = c_i - c_j = D dhat:
    with A_lm = a_j c_lm / (2l+1) (eps0 psi, real orthonormal Y_lm), is rotated to
    the frame in which dhat is the z axis (Wigner rotation of each degree block:
    R = Rz(alpha) Ry(beta), Ry(beta) = P^-1 Rz(beta) P with P a fixed 90-degree
-   rotation whose real-basis matrices are tabulated once, exactly);
+   rotation whose real-basis matrices J are tabulated once, exactly, and applied as
+   straight-line code up to degree 14, :mod:`.rotations90`, as CSR products above);
 2. the axial translation maps it, per m, to the local expansion on S_i,
 
        p_j(c_i + r') = sum_nm B_nm (r'/a_i)^n Y_nm(r'hat),
