@@ -198,11 +198,18 @@ def test_an_electrostatics_variable_of_a_neutral_run_is_refused(tmp_path, args, 
     assert not (tmp_path / "r").exists()
 
 
-@pytest.mark.parametrize("args", [["driver/run.py", "--list-vars"],
-                                  ["driver/sweep.py", "inputs/sweeps/big_kp10.json", "--dry-run"]])
-def test_a_reader_that_goes_away_ends_a_listing_quietly(args):
+@pytest.mark.parametrize("what", ["run", "sweep"])
+def test_a_reader_that_goes_away_ends_a_listing_quietly(tmp_path, what):
     """`... | head -1`: stdout's reader closes before the listing is written; the command ends
     as a Unix tool does (exit 141, nothing on stderr), not with a BrokenPipeError traceback."""
+    if what == "run":
+        args = ["driver/run.py", "--list-vars"]
+    else:                                   # a sweep of its own (a shipped one's folder may be in use)
+        sweep = tmp_path / "s.json"
+        sweep.write_text(json.dumps({"deck": "inputs/impact.lmp", "out": str(tmp_path / "out"),
+                                     "fixed": {"tmax": 1e-5}, "cases": {"neutral": {"charged": 0}},
+                                     "grid": {"rot": [0, 1, 2], "vim": [0.1, 0.2, 0.3]}}))
+        args = ["driver/sweep.py", str(sweep), "--dry-run"]
     proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     proc.stdout.close()                                  # before the interpreter has even started
     _, err = proc.communicate(timeout=300)
