@@ -221,16 +221,29 @@ def test_inconsistent_atoms_dump(run, base, fault, edit, text):
     one_error(cli("impact_stats", f), "atoms.dump: " + text)
 
 
+def _cut_in_a_number(t):
+    """The log cut just after the exponent mark of the last thermo number before its middle."""
+    m = [x for x in re.finditer(r"\d\.\d+e(?=[-+]\d)", t) if x.end() < len(t) // 2][-1]
+    return t[: m.end()]
+
+
+_CUT = re.compile(r"log\.lammps: its thermo ends at step \d+, the dumps at step 120000: the log is cut off")
+
+
 @pytest.mark.parametrize("damage, text", [
     # (where half the log ends depends on how many `run` commands the runner gave: any step)
-    ("cut", re.compile(r"log\.lammps: its thermo ends at step \d+, the dumps at step 120000: the log is cut off")),
+    ("cut", _CUT),
+    ("cut in a number", _CUT),
     ("missing", "log.lammps: no such file; Delta U/U0 needs the run's whole thermo log"),
 ])
 def test_thermo_log_cut_or_missing(run, base, damage, text):
-    """Before: a log cut half way gave Delta U/U0 = -14 instead of -63 (the energy at the cut)."""
+    """Before: a log cut half way gave Delta U/U0 = -14 instead of -63 (the energy at the cut),
+    and a log cut inside a number (e.g. after '7.0447093e') 'cannot be read (ValueError)'."""
     f = copy(run, base / "log")
     if damage == "cut":
         rewrite(f / "log.lammps", lambda t: t[: len(t) // 2])
+    elif damage == "cut in a number":
+        rewrite(f / "log.lammps", _cut_in_a_number)
     else:
         (f / "log.lammps").unlink()
     one_error(cli("impact_stats", f), text)

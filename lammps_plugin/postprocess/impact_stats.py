@@ -85,7 +85,7 @@ def thermo(run_dir) -> dict[str, np.ndarray]:
     for k_session, path in enumerate([Path(run_dir) / "log.lammps", *resumed]):
         if not path.exists():
             continue
-        runs = LogFile(str(path)).runs
+        runs = _complete_lines_log(path, LogFile)
         if k_session > 0 and runs and runs[0].get("Step"):
             first = runs[0]["Step"][0]        # the checkpoint step: cut the first session there
             keep = [k for k, st in enumerate(cols.get("Step", [])) if st < first]
@@ -99,6 +99,20 @@ def thermo(run_dir) -> dict[str, np.ndarray]:
                 for key, values in run.items():
                     cols.setdefault(key, []).append(values[k])
     return {k: np.asarray(v, dtype=float) for k, v in cols.items()}
+
+
+def _complete_lines_log(path: Path, LogFile) -> list:
+    """``LogFile(path).runs``, reading only the log's complete lines: a log cut inside a line
+    (a kill while LAMMPS wrote it) ends at its last whole line, so the caller sees where its
+    thermo stops, instead of LogFile's float() failing on a number cut in half."""
+    data = path.read_bytes()
+    if not data or data.endswith(b"\n"):
+        return LogFile(str(path)).runs
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        whole = Path(tmp) / path.name
+        whole.write_bytes(data[: data.rfind(b"\n") + 1])
+        return LogFile(str(whole)).runs
 
 
 def thermo_column(log: Path, name: str) -> np.ndarray:
