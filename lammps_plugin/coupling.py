@@ -63,6 +63,15 @@ class PatchIntersectionError(RuntimeError):
 #: spheres' pairs)
 COULOMB_ROWS_MIN = 256
 
+#: ``bem_local 1``: a local re-solve of at most this share of the spheres; more, and the callback
+#: solves them all (a local one then costs as much or more: its pairs among S go pair by pair)
+LOCAL_MAX_SHARE = 0.5
+#: ... and it re-solves every sphere whose held motion would reach bem_adapt within this many more
+#: steps like its last one, a_i + (1 + LOCAL_AHEAD) m_i >= bem_adapt: without the look-ahead the
+#: spheres held close to bem_adapt trigger the next callbacks (500 primaries, first 40 us: 762
+#: re-solves instead of 258, BEM 87 s; with it 258, 74 s; LOCAL_AHEAD 5: 132 s)
+LOCAL_AHEAD = 2.0
+
 
 def coulomb_pairs(x, q, kappa_0, radii):
     """Exact forces [N], interaction energy [J] of uniformly charged spheres with kappa_p = kappa_0,
@@ -359,7 +368,7 @@ def gather_and_hold(x, tag, order, ids, pos, pos_last, forces_last, pi, pj, inv_
         d = gap + radii[i] + radii[j] if i >= 0 else np.inf
         return i, j, d, gap, m
     i, j, d, gap = closest_pair(pos, radii)
-    if gap < 0.0:
+    if gap < 0.0 or params[5] > 0.0:      # (spheres held through motion: Python decides, per sphere)
         return i, j, d, gap, np.inf
     m = max(update_rule.relative_motion(pos, pos_last, radii, params[1], labels, R),
             update_rule.frame_motion(pos, pos_last, radii, labels, R, params))
@@ -424,12 +433,14 @@ class BEMSettings:
                                      # electrostatically inert (the paper's wall)
     wall_z: float = 0.0          # the wall plane z [m] (the decks' wall is z = 0)
     efield: float = 0.0          # applied field E_z in the medium, normal to the wall [V/m]
+    local: int = 0               # 1: local re-solves (only the spheres that moved, with their
+                                 # neighbours; :meth:`Coupling._local_update`); needs adapt > 0
 
     #: attribute -> deck variable
     DECK_NAMES = {"kappa_p": "kappa_p", "kappa_0": "kappa_0", "n_patches": "npatch", "tol": "gmres_tol",
                   "every": "bem_every", "sigma0": "sigma0", "charge_seed": "charge_seed", "rp": "rp",
                   "adapt": "bem_adapt", "dbl": "dbl", "wall_kappa": "wall_kappa", "wall_z": "wall_z",
-                  "efield": "efield"}
+                  "efield": "efield", "local": "bem_local"}
 
     @classmethod
     def from_lammps(cls, lmp):
@@ -448,7 +459,7 @@ class BEMSettings:
                 setattr(s, attr, wall_kappa_value(val))
                 continue
             val = float(val)
-            setattr(s, attr, int(round(val)) if attr in ("n_patches", "every", "charge_seed") else val)
+            setattr(s, attr, int(round(val)) if attr in ("n_patches", "every", "charge_seed", "local") else val)
         s.validate()
         return s
 
@@ -462,6 +473,9 @@ class BEMSettings:
             check(name, "none" if attr == "wall_kappa" and v is None else v)
         if not math.isfinite(self.wall_z):      # (no shipped deck sets it: the decks' wall is z = 0)
             raise DeckError(f"wall_z: value {self.wall_z!r} is out of range; allowed: a finite number [m]")
+        if self.local and (self.adapt <= 0.0 or self.wall_kappa is not None or self.efield != 0.0):
+            raise DeckError("bem_local: 1 needs the adaptive rule (bem_adapt > 0), wall_kappa none and "
+                            "efield 0; allowed here: 0")
 
     @property
     def beta(self) -> float:
@@ -497,6 +511,7 @@ class Coupling:
     last_energy: float = 0.0
     _hold: object = None       # update_rule.HoldState of the last solve (bem_adapt > 0)
     n_skipped: int = 0
+    n_local: int = 0           # local re-solves (bem_local 1), counted in n_updates too
     report_stats: bool = False
     report_wall: bool = False   # the deck declares ``bem_fwall`` and there is a wall
     last_wall_force: float = 0.0   # z force of the particles' charges on the wall [N], last update
@@ -680,6 +695,8 @@ class Coupling:
                     return
                 if self.solver is not None:               # start GMRES from the turned solution
                     self.solver.rotate_warm_start(self._hold.R[self._hold.labels])
+                if self.settings.local and self.solver is not None and self._local_update(pos, ntimestep, f):
+                    return
             order = self._order
             forces, energy = self.compute(pos, ntimestep)
             if not math.isfinite(energy) or not np.all(np.isfinite(forces)):
@@ -706,6 +723,56 @@ class Coupling:
             self._fail(exc, f)
         finally:
             self.bem_time_s += time.perf_counter() - t0
+
+    def _local_update(self, pos, ntimestep, f) -> bool:
+        """``bem_local 1``: re-solve only the spheres that moved, with their neighbours; False
+        when that is more than LOCAL_MAX_SHARE of them (the caller solves globally).
+
+        Each sphere carries a_i, the motion its forces were already held through: the sum of
+        its m_i (the largest m_ij over its pairs, :func:`update_rule.sphere_motion`) since its
+        own last re-solve, a bound of its m since then (triangle inequality).  Sphere i is
+        re-solved when a_i + m_i (1 + LOCAL_AHEAD) >= bem_adapt (it would reach bem_adapt within
+        LOCAL_AHEAD more steps like this one), and so are the spheres within LINK_GAP r_p of it
+        (the near pairs of the last solve); the others keep their densities and their last
+        forces turned with their fragments (the hold), and a_i += m_i < bem_adapt.  The next
+        callbacks hold while every pair's m_ij < bem_adapt - max(a_i, a_j)
+        (:class:`update_rule.HoldState`), so every sphere's forces stay within the rule's
+        bound, m < bem_adapt since its own last re-solve.  U_inter takes the others'
+        potentials of their own last solve.  Costs what S touches (Solver.solve_local)."""
+        h = self._hold
+        st = self.settings
+        n = len(pos)
+        m = np.empty(n)
+        update_rule.sphere_motion(pos, h.pos_last, self.patch_radii, st.rp, h.labels, h.R, m)
+        total = m + h.debt
+        moved = total + LOCAL_AHEAD * m >= st.adapt
+        S = moved.copy()
+        S[h.pi[moved[h.pj]]] = True
+        S[h.pj[moved[h.pi]]] = True
+        S = np.flatnonzero(S)
+        if S.size > LOCAL_MAX_SHARE * n:
+            return False
+        forces = np.empty((n, 3))
+        update_rule.write_held(h.forces_last, h.labels, h.R, np.arange(n), forces)
+        energy = self.last_energy
+        if S.size:
+            FS, energy, it, res = self.solver.solve_local(pos, S, t=ntimestep)
+            forces[S] = FS
+            self.iterations.append(it)
+            self.residuals.append(res)
+            self.n_updates += 1
+            self.n_local += 1
+        if not math.isfinite(energy) or not np.all(np.isfinite(forces)):
+            raise FloatingPointError(f"step {ntimestep}: non-finite electrostatic forces")
+        scatter_rows(forces, self._order, f)
+        self.last_energy = energy
+        self._set_energy(self.lmp.lmp, self._fix_id_c, energy)
+        total[S] = 0.0
+        self._hold = update_rule.HoldState(pos, forces, self.patch_radii, st.rp, st.adapt, debt=total)
+        if self.report_stats and S.size:
+            self.lmp.set_internal_variable("bem_iter", float(it))
+            self.lmp.set_internal_variable("bem_res", float(res))
+        return True
 
     @cached_property
     def _beta(self) -> float:
@@ -781,6 +848,7 @@ class Coupling:
             "bem_time_s": self.bem_time_s,
             "n_bem_updates": self.n_updates,
             "n_bem_skipped": self.n_skipped,
+            "n_bem_local": self.n_local,
             "gmres_iterations_mean": float(it.mean()) if it.size else 0.0,
             "gmres_iterations_max": int(it.max()) if it.size else 0,
             "gmres_residual_max": float(np.max(self.residuals)) if self.residuals else 0.0,
@@ -795,6 +863,7 @@ class Coupling:
             self.publish()
         warm = self.solver.warm_state() if self.solver is not None else {"x": np.zeros(0)}
         np.savez(path, ids=self.ids, q=self.charges, n_updates=self.n_updates, n_skipped=self.n_skipped,
+                 n_local=self.n_local,
                  bem_time_s=self.bem_time_s, iterations=np.asarray(self.iterations, dtype=np.int64),
                  residuals=np.asarray(self.residuals, dtype=float),
                  warm=warm["x"], warm_dx=warm.get("dx", np.zeros(0)), warm_t=warm.get("t", np.zeros(0)),
@@ -807,6 +876,8 @@ class Coupling:
         if "n_skipped" in d:        # the counts of the session(s) before the checkpoint
             self.n_skipped, self.bem_time_s = int(d["n_skipped"]), float(d["bem_time_s"])
             self.iterations, self.residuals = list(d["iterations"]), list(d["residuals"])
+        if "n_local" in d:
+            self.n_local = int(d["n_local"])
         if self.solver is not None and d["warm"].size:   # (a state saved before the predictor: none)
             self.solver.set_warm_state(*(d[k] if k in d else None for k in ("warm", "warm_dx", "warm_t", "warm_ok")))
         if self._fallback_address:

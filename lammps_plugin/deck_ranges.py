@@ -43,6 +43,7 @@ RANGES = {
     "gmres_tol": (lambda x: 0 < x < 1, "in (0, 1)"),
     "bem_every": (_int(1), "an integer >= 1"),
     "bem_adapt": (lambda x: 0 <= x <= 0.1, "in [0, 0.1]"),
+    "bem_local": (lambda x: x in (0, 1), "0 or 1"),
     "sigma0": (lambda x: x >= 0, ">= 0 C/m^2"),
     "charge_seed": (_int(0), "an integer >= 0"),
     "tmax": (lambda x: x > 0, "> 0 s"),

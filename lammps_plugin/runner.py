@@ -614,7 +614,7 @@ def _check_wall_needs_charges(values: dict, accepted: dict) -> None:
 
 
 #: impact.lmp's variables "used only when charged = 1" (wall_kappa and efield: checked above)
-ELECTROSTATICS_VARS = ("kappa_p", "kappa_0", "npatch", "gmres_tol", "bem_every", "bem_adapt", "sigma0",
+ELECTROSTATICS_VARS = ("kappa_p", "kappa_0", "npatch", "gmres_tol", "bem_every", "bem_adapt", "bem_local", "sigma0",
                        "charge_seed")
 
 

@@ -34,6 +34,13 @@ they are far apart).  When that bound is below EPS the decision is the all-pairs
 (EPS <= 0.1 < LINK_GAP / (LINK_GAP + 1)); otherwise the callback measures all pairs, as
 before, without storing anything per pair.
 
+Local re-solves (``bem_local 1``, :meth:`lammps_plugin.coupling.Coupling._local_update`) re-solve
+only the spheres that moved; every other sphere i carries a_i < EPS, the motion its forces were
+held through (the sum of its :func:`sphere_motion` m_i since its own last re-solve).  Its pairs
+then hold only while m_ij < EPS - max(a_i, a_j) (:class:`HoldState`'s ``debt``: each near pair's
+denominator scaled by 1 - a/EPS; the far pairs' bound compared with EPS - max a, params[5]; when
+that bound decides nothing the callback goes to Python, which measures per sphere).
+
 A wall or an applied field (both normal to z, issue 23) break the invariance in part: only
 translations parallel to the wall and rotations about z remain symmetries.  With a wall at
 z_w every sphere is paired with its own image as well (:func:`frame_motion`),
@@ -55,8 +62,9 @@ from numba import njit
 
 #: surface gap [r_p] below which two spheres belong to the same fragment
 LINK_GAP = 0.5
-#: length of HoldState.params: (eps, r_p [m], LINK_GAP r_p [m], wall z_w [m] or -inf, 1.0 if a field)
-NPARAMS = 5
+#: length of HoldState.params: (eps, r_p [m], LINK_GAP r_p [m], wall z_w [m] or -inf, 1.0 if a field,
+#: the largest motion a sphere was held through, max_i a_i (local re-solves; 0 otherwise))
+NPARAMS = 6
 
 
 def near_pairs(pos: np.ndarray, radii: np.ndarray, gap_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -259,6 +267,28 @@ def rigid_rotations(pos, pos_last, labels, ncomp):
     return R
 
 
+@njit(cache=True, inline="always")
+def _pair_motion2(pos, pos_last, radii, rp, labels, R, i, j):
+    """m_ij^2 of the module docstring (denominator at least 1e-3 rp)."""
+    ci = labels[i]
+    a0 = pos_last[i, 0] - pos_last[j, 0]
+    a1 = pos_last[i, 1] - pos_last[j, 1]
+    a2 = pos_last[i, 2] - pos_last[j, 2]
+    if labels[j] == ci:
+        r0 = R[ci, 0, 0] * a0 + R[ci, 0, 1] * a1 + R[ci, 0, 2] * a2
+        r1 = R[ci, 1, 0] * a0 + R[ci, 1, 1] * a1 + R[ci, 1, 2] * a2
+        r2 = R[ci, 2, 0] * a0 + R[ci, 2, 1] * a1 + R[ci, 2, 2] * a2
+    else:
+        r0, r1, r2 = a0, a1, a2
+    b0 = pos[i, 0] - pos[j, 0] - r0
+    b1 = pos[i, 1] - pos[j, 1] - r1
+    b2 = pos[i, 2] - pos[j, 2] - r2
+    denom = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2) - radii[i] - radii[j] + rp
+    if denom < 1e-3 * rp:
+        denom = 1e-3 * rp
+    return (b0 * b0 + b1 * b1 + b2 * b2) / (denom * denom)
+
+
 @njit(cache=True)
 def relative_motion(pos, pos_last, radii, rp, labels, R):
     """m of the module docstring over every pair; pos, pos_last (N, 3) [m], radii (N,) [m], rp [m],
@@ -267,27 +297,29 @@ def relative_motion(pos, pos_last, radii, rp, labels, R):
     n = pos.shape[0]
     worst2 = 0.0
     for i in range(n):
-        ci = labels[i]
         for j in range(i + 1, n):
-            a0 = pos_last[i, 0] - pos_last[j, 0]
-            a1 = pos_last[i, 1] - pos_last[j, 1]
-            a2 = pos_last[i, 2] - pos_last[j, 2]
-            if labels[j] == ci:
-                r0 = R[ci, 0, 0] * a0 + R[ci, 0, 1] * a1 + R[ci, 0, 2] * a2
-                r1 = R[ci, 1, 0] * a0 + R[ci, 1, 1] * a1 + R[ci, 1, 2] * a2
-                r2 = R[ci, 2, 0] * a0 + R[ci, 2, 1] * a1 + R[ci, 2, 2] * a2
-            else:
-                r0, r1, r2 = a0, a1, a2
-            b0 = pos[i, 0] - pos[j, 0] - r0
-            b1 = pos[i, 1] - pos[j, 1] - r1
-            b2 = pos[i, 2] - pos[j, 2] - r2
-            denom = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2) - radii[i] - radii[j] + rp
-            if denom < 1e-3 * rp:
-                denom = 1e-3 * rp
-            m2 = (b0 * b0 + b1 * b1 + b2 * b2) / (denom * denom)
+            m2 = _pair_motion2(pos, pos_last, radii, rp, labels, R, i, j)
             if m2 > worst2:
                 worst2 = m2
     return math.sqrt(worst2)
+
+
+@njit(cache=True)
+def sphere_motion(pos, pos_last, radii, rp, labels, R, out):
+    """out[i] = max_j m_ij over every pair with sphere i (:func:`relative_motion`'s m, per
+    sphere; the local re-solves' measure of what moved, O(N^2))."""
+    n = pos.shape[0]
+    for i in range(n):
+        out[i] = 0.0
+    for i in range(n):
+        for j in range(i + 1, n):
+            m2 = _pair_motion2(pos, pos_last, radii, rp, labels, R, i, j)
+            if m2 > out[i]:
+                out[i] = m2
+            if m2 > out[j]:
+                out[j] = m2
+    for i in range(n):
+        out[i] = math.sqrt(out[i])
 
 
 @njit(cache=True)
@@ -330,7 +362,7 @@ class HoldState:
     LINK_GAP r_p [m], z_w [m] of a wall or -inf, 1.0 with an applied field else 0.0) --
     contiguous arrays, as the compiled callback reads them."""
 
-    def __init__(self, pos_last, forces_last, radii, rp, eps, wall_z=None, field=False):
+    def __init__(self, pos_last, forces_last, radii, rp, eps, wall_z=None, field=False, debt=None):
         self.pos_last = np.array(pos_last, float, order="C")          # copies: the callers
         self.forces_last = np.array(forces_last, float, order="C")    # refill their buffers
         radii = np.ascontiguousarray(radii, float)
@@ -340,6 +372,14 @@ class HoldState:
         self.pi = np.ascontiguousarray(pairs[:, 0])
         self.pj = np.ascontiguousarray(pairs[:, 1])
         denom = np.maximum(gap + rp, 1e-3 * rp)
+        # a_i (local re-solves, :func:`sphere_motion`): the motion sphere i's forces were already
+        # held through; a near pair then holds while m_ij < eps - max(a_i, a_j), i.e. its m
+        # scaled by eps / (eps - max(a_i, a_j)) stays below eps (every a_i < eps)
+        self.debt = np.zeros(n) if debt is None else np.array(debt, float)
+        a = np.maximum(self.debt[self.pi], self.debt[self.pj]) if len(pairs) else np.zeros(0)
+        if np.any(a >= eps):
+            raise ValueError("HoldState: a sphere held through m >= eps must be re-solved first")
+        denom = denom * (1.0 - a / eps)
         self.inv_d2 = np.ascontiguousarray(1.0 / denom ** 2)
         self.labels = components(pairs, n)
         ncomp = int(self.labels.max()) + 1 if n else 1
@@ -352,7 +392,7 @@ class HoldState:
         cz = np.linalg.norm(z[:, None, :] - z[None, :, :], axis=2)
         self.gfar = np.ascontiguousarray(np.maximum(G, cz - ext[:, None] - ext[None, :] - 2.0 * float(np.max(radii))))
         self.params = np.array([float(eps), float(rp), G, -np.inf if wall_z is None else float(wall_z),
-                                1.0 if field else 0.0])
+                                1.0 if field else 0.0, float(self.debt.max()) if n else 0.0])
 
 
 @njit(cache=True)
@@ -399,7 +439,7 @@ def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, R, param
         for c2 in range(c + 1, ncomp):
             dd = math.sqrt((db[c, 0] - db[c2, 0]) ** 2 + (db[c, 1] - db[c2, 1]) ** 2 + (db[c, 2] - db[c2, 2]) ** 2)
             bound = max(bound, (dd + math.sqrt(D2[c]) + math.sqrt(D2[c2])) / (gfar[c, c2] + rp))
-    if bound >= eps:
+    if bound >= eps - params[5]:            # (params[5]: the largest motion already held through)
         return 1, np.inf, -1, -1, np.inf
     worst2 = 0.0
     bi = bj = -1

@@ -116,10 +116,11 @@ def test_out_of_range_values_are_refused(tmp_path, name, value, allowed):
 
 def test_deck_itself_rejects_bad_orientation(tmp_path):
     """Run outside the driver's range check (plain LAMMPS users): the deck stops with a named error."""
-    from lammps_plugin import new_lammps
+    from lammps_plugin import contact_plugin, new_lammps
 
     L = new_lammps()
     try:
+        contact_plugin.load(L)      # (alone in its worker the styles are not loaded yet)
         L.command(f"variable inputs index {INPUTS_DIR}")
         L.command("variable rot index 3")
         with pytest.raises(Exception, match="rot_must_be_0_1_or_2"):
@@ -159,7 +160,7 @@ BAD_VALUE = {"E": 0, "bem_adapt": 0.5, "bem_every": 2.5, "charge_seed": -1, "cha
              "muF": -0.1, "np": 0, "npatch": 100, "nu": 0.5, "rho": 0, "rot": 3, "rp": 0, "seed": 0, "sigma0": -1e-6,
              "theta_crit": -1, "tmax": 0, "vim": 0, "vrel": -1, "dump_every": 0, "thermo_every": 1.5, "gap0": -1e-6,
              "settle_window": -2, "d0": 0, "v0": -1, "sigma1": "nan", "sigma2": "inf", "ncoll": 0, "phi0": 0.7,
-             "gload": -1, "tpack": -1, "trelax": 0, "kestop": 0, "efield": "inf",
+             "gload": -1, "tpack": -1, "trelax": 0, "kestop": 0, "efield": "inf", "bem_local": 2,
              "target": "floor", "charges": "random", "radii": "big", "contact": "hertz", "wall_kappa": "metal"}
 
 

@@ -238,6 +238,20 @@ def _external_field(external_field, points):
 
 
 # ----------------------------------------------------------------------------- solver
+class _Rows:
+    """A :class:`RowPartition` for one local re-solve: every evaluation fills the rows ``S``
+    only (on every rank alike: nothing to gather)."""
+
+    def __init__(self, S):
+        self.S = S
+
+    def mine(self, n: int) -> np.ndarray:
+        return self.S
+
+    def gather(self, out: np.ndarray) -> np.ndarray:
+        return out
+
+
 class Solver:
     """Reusable solver for fixed radii, charges and dielectric constants.
 
@@ -417,6 +431,101 @@ class Solver:
             res = self._solve_m2l(centers, external_field, self._alpha(t), self._predict_ok)
         self._t = (self._t[1], t) if t is not None else (None, None)
         return res
+
+    def solve_local(self, centers, spheres, t=None):
+        """Re-solve the spheres ``spheres`` (indices) only, the others' densities kept as the
+        last solve left them (or as :meth:`rotate_warm_start` turned them): rows S of A x = b,
+        A_SS x_S = b_S - A_SF x_F, by the same steps as :meth:`solve` (the full-accuracy
+        field of every sphere on S at the warm start, relaxed Krylov corrections among S, the
+        true residual of rows S against |b_S| at ``tol``).  Costs what S touches: its rows of
+        one far-field evaluation and the pairs among S (the coupling's local re-solves,
+        ``bem_local``; docs/performance.md).  Returns (forces on S (k, 3) [N], U_inter [J]
+        with the other spheres' potentials of their last solve, GMRES iterations, residual).
+        Not with a wall (images) or an applied field; needs a previous solve."""
+        centers = _validate_centers(centers, self.radii)
+        S = np.unique(np.asarray(spheres, dtype=np.int64))
+        if self._x is None or self.beta != 0.0 or not np.any(self.dk != 0.0):
+            raise ValueError("solve_local needs a previous solve, no wall and kappa_p != kappa_0")
+        if S.size == 0 or S[0] < 0 or S[-1] >= self.N:
+            raise ValueError(f"solve_local: spheres must be indices in [0, {self.N}), at least one")
+        g = self.grid
+        N, nc, L = self.N, g.ncoef, self.L
+        lfac = (g.degree / 1.0)[None, :] / self.radii[S][:, None]
+        scale = (self.dk[S][:, None] / self.D[S])[:, 1:]
+        field_tol = 0.1 * self.tol
+        x = np.array(self._x, float).reshape(N, nc - 1)
+        with _blas_serial():
+            tree = spheretree.build_tree(centers, self.radii) if N >= self.tree_min else None
+            self._lists = {}
+            C = np.zeros((N, nc))
+            C[:, 0] = self.c00
+            C[:, 1:] = x
+            # every rank computes the rows S itself, by the treecode (whose targets are the
+            # spheres; the FMM's are cells too)
+            part, self.part = self.part, _Rows(S)
+            far, self.far_field = self.far_field, "tree"
+            try:
+                Bf = self._local(centers, C, L + 1, field_tol, tree)[S]
+                Bmono = self._local_monopoles(centers, L + 1, field_tol, tree)[S]
+            finally:
+                self.part, self.far_field = part, far
+            cS, rS = np.ascontiguousarray(centers[S]), np.ascontiguousarray(self.radii[S])
+            tables = translate.sparse_tables(L)
+            kern = translate.m2l_local if self._parallel else translate.m2l_local_serial
+            rows = np.arange(S.size, dtype=np.int64)
+
+            def en_coeffs(B):
+                return -(lfac * B[:, :nc])[:, 1:]
+
+            def among(v, Q, tol_f):              # rows S, sources S (no monopoles)
+                CS = np.zeros((S.size, nc))
+                CS[:, 1:] = v.reshape(S.size, nc - 1)
+                B = np.empty((S.size, (Q + 1) ** 2))
+                kern(cS, rS, CS, L, Q, L, float(np.log(tol_f)), *tables, B, rows)
+                return B
+
+            bnorm = np.linalg.norm(-scale * en_coeffs(Bmono))
+            xS = x[S].copy()
+            it = 0
+            while True:
+                r = -xS - scale * en_coeffs(Bf)
+                rn = np.linalg.norm(r)
+                res = rn / bnorm if bnorm > 0 else 0.0
+                if res <= self.tol or it >= self.maxiter:
+                    break
+                tol_mv = min(3e-3, max(field_tol, 0.05 * self.tol / res))
+                y, k, _ = gmres(lambda v: v + (scale * en_coeffs(among(v, L, tol_mv))).ravel(), r.ravel(),
+                                tol=0.7 * self.tol * bnorm / rn, maxiter=self.maxiter - it,
+                                final_residual=False)
+                it += k
+                y = y.reshape(S.size, nc - 1)
+                xS = xS + y
+                yn = np.linalg.norm(y)
+                tol_y = min(3e-3, max(field_tol, field_tol * np.linalg.norm(xS) / yn)) if yn > 0 else field_tol
+                Bf = Bf + among(y, L + 1, tol_y)
+        if not (res <= self.tol):
+            msg = (f"BEM GMRES (local re-solve of {S.size} spheres) did not converge: relative "
+                   f"residual {res:.3e} > tol {self.tol:.1e} after {it} iterations")
+            if self.on_fail == "raise":
+                raise RuntimeError(msg)
+            warnings.warn(msg, BEMConvergenceWarning, stacklevel=2)
+        x[S] = xS
+        self._x = x
+        self._dx = None                          # no predictor step across a local re-solve
+        if t is not None:
+            self._t = (self._t[1], wall.finite_number("t", t))
+        G, _ = _force_operators(L)
+        CS = np.zeros((S.size, nc))
+        CS[:, 0] = self.c00[S]
+        CS[:, 1:] = xS
+        BT = np.ascontiguousarray(Bf.T)
+        F = np.empty((S.size, 3))
+        k0 = np.broadcast_to(self.kappa_0, (N,))[S]
+        for c in range(3):
+            F[:, c] = -k0 * rS / EPS0 * np.einsum("ki,ik->i", G[c] @ BT, CS)
+        self._pc[S] = Bf[:, 0] / np.sqrt(4.0 * np.pi)
+        Uint = float(0.5 * np.sum(self.charges * self._pc) / EPS0)
+        return F, Uint, int(it), float(res)
 
     # -- the solve: rotation-based M2L (translate.py) ---------------------------
     def _sources(self, centers, C):
@@ -613,6 +722,7 @@ class Solver:
             T = T + Tx
         U_self = self.charges ** 2 / (8.0 * np.pi * EPS0 * k0 * self.radii)
         pc = Bf[:, 0] / np.sqrt(4.0 * np.pi)            # eps0 psi_others (and images) at the centres
+        self._pc = pc.copy()                             # (what a local re-solve keeps of the others)
         Uint = float(0.5 * np.sum(self.charges * pc) / EPS0) if (N > 1 or self.beta != 0.0) else 0.0
         U = float(np.sum(U_self) + Uint)
         sigma_f = self.charges / (4.0 * np.pi * self.radii ** 2)
