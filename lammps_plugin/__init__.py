@@ -7,9 +7,14 @@ preloaded here (one ``dlopen``, ~1 ms), so ``import lammps_plugin`` followed by 
 user's own ``from lammps import lammps; lammps()`` works with no ``LD_LIBRARY_PATH``.
 If MPICH is missing the import still succeeds and :func:`new_lammps` raises the
 reason.  :func:`lammps_plugin.contact_plugin.load` adds the project's contact styles
-to an instance.
+to an instance.  numba's compiled kernels are cached in a folder named after the package's
+sources (:mod:`.numba_cache`), so that no kernel runs stale machine code after an update.
 """
-from .lammps_loader import new_lammps, preload_mpi  # noqa: F401
+from . import numba_cache
+
+numba_cache.configure()   # before any kernel is decorated: numba_cache.py says why
+
+from .lammps_loader import new_lammps, preload_mpi  # noqa: E402,F401
 
 try:
     preload_mpi()

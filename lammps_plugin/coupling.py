@@ -67,9 +67,9 @@ COULOMB_ROWS_MIN = 256
 #: solves them all (a local one then costs as much or more: its pairs among S go pair by pair)
 LOCAL_MAX_SHARE = 0.5
 #: ... and it re-solves every sphere whose held motion would reach bem_adapt within this many more
-#: steps like its last one, a_i + (1 + LOCAL_AHEAD) m_i >= bem_adapt: without the look-ahead the
-#: spheres held close to bem_adapt trigger the next callbacks (500 primaries, first 40 us: 762
-#: re-solves instead of 258, BEM 87 s; with it 258, 74 s; LOCAL_AHEAD 5: 132 s)
+#: steps like its last one, a_i + (1 + LOCAL_AHEAD) m_i >= bem_adapt, so that the next callbacks
+#: hold again (500 primaries, first 40 us, side by side: BEM 66 s with 2, 103 s with 5 -- half
+#: the re-solves then exceed LOCAL_MAX_SHARE --, 120 s global; docs/performance.md)
 LOCAL_AHEAD = 2.0
 
 
@@ -353,10 +353,12 @@ def sorted_positions(x, tag, order, ids, pos, radii):
 
 @njit(cache=True)
 def gather_and_hold(x, tag, order, ids, pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, R, params,
-                    radii, f):
+                    radii, f, debt):
     """A held-forces callback in one call: :func:`gather`, then :func:`update_rule.hold_near`
     (linear cost) or, when its bound decides nothing, the closest pair and m over all pairs
-    (:func:`closest_pair`, :func:`update_rule.relative_motion`).  Forces are written into
+    (:func:`closest_pair`, :func:`update_rule.relative_motion`; with spheres held through motion
+    ``debt`` (local re-solves) each pair against its own threshold,
+    :func:`update_rule.held_motion`).  Forces are written into
     ``f`` when held (m < eps, no patch shells intersecting).  Returns (i, j, d, gap, m):
     i = -2 if LAMMPS reordered its atoms; (i, j) the closest pair found, centre distance d
     and surface gap [m] (gap < 0: patch shells intersect)."""
@@ -368,10 +370,13 @@ def gather_and_hold(x, tag, order, ids, pos, pos_last, forces_last, pi, pj, inv_
         d = gap + radii[i] + radii[j] if i >= 0 else np.inf
         return i, j, d, gap, m
     i, j, d, gap = closest_pair(pos, radii)
-    if gap < 0.0 or params[5] > 0.0:      # (spheres held through motion: Python decides, per sphere)
+    if gap < 0.0:
         return i, j, d, gap, np.inf
-    m = max(update_rule.relative_motion(pos, pos_last, radii, params[1], labels, R),
-            update_rule.frame_motion(pos, pos_last, radii, labels, R, params))
+    if params[5] > 0.0:                   # spheres held through motion (local re-solves): their pairs' own thresholds
+        m = update_rule.held_motion(pos, pos_last, radii, params[1], labels, R, debt, params[0])
+    else:
+        m = update_rule.relative_motion(pos, pos_last, radii, params[1], labels, R)
+    m = max(m, update_rule.frame_motion(pos, pos_last, radii, labels, R, params))
     if m < params[0]:
         update_rule.write_held(forces_last, labels, R, order, f)
     return i, j, d, gap, m
@@ -598,7 +603,7 @@ class Coupling:
                 h = self._hold
                 i, j, d, gap, m = gather_and_hold(x, tag, self._order, self.ids, self._pos, h.pos_last,
                                                   h.forces_last, h.pi, h.pj, h.inv_d2, h.gfar, h.labels, h.R,
-                                                  h.params, self.patch_radii, f)
+                                                  h.params, self.patch_radii, f, h.debt)
             else:
                 i, j, d, gap = sorted_positions(x, tag, self._order, self.ids, self._pos, self.patch_radii)
                 m = np.inf

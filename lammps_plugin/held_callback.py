@@ -19,7 +19,8 @@ Layout of ``slots`` (int64): the data addresses of ids, order, pos, radii and of
 solve's :class:`lammps_plugin.update_rule.HoldState` (pos_last, forces_last, pi, pj, inv_d2,
 gfar, labels, R, params); N, the number of near pairs, the number of fragments, holding
 (0/1), the number of callbacks held here since the last :func:`take_held`, the fallback's
-address.
+address, the time-stamp ticks spent, and the address of the hold's per-sphere held motions
+(``debt``, local re-solves).
 """
 from __future__ import annotations
 
@@ -37,8 +38,8 @@ from .coupling import gather_and_hold   # (coupling imports this module only whe
 from .update_rule import NPARAMS
 
 (IDS, ORDER, POS, RADII, POS_LAST, F_LAST, PI, PJ, INV_D2, GFAR, LABELS, ROT, PARAMS,
- N, NPAIRS, NCOMP, HOLDING, HELD, FALLBACK, TICKS) = range(20)
-NSLOTS = 20
+ N, NPAIRS, NCOMP, HOLDING, HELD, FALLBACK, TICKS, DEBT) = range(21)
+NSLOTS = 21
 
 #: the time-stamp counter read by the callback (x86: rdtsc, constant rate on current CPUs);
 #: elsewhere LLVM's cycle counter may trap in user space, so the callback is not timed there
@@ -108,7 +109,7 @@ def _held(caller, ntimestep, nlocal, tag_p, x_pp, f_pp):
             carray(_i64(s[PI]), npairs), carray(_i64(s[PJ]), npairs), carray(_f64(s[INV_D2]), npairs),
             carray(_f64(s[GFAR]), (ncomp, ncomp)), carray(_i64(s[LABELS]), n),
             carray(_f64(s[ROT]), (ncomp, 3, 3)), carray(_f64(s[PARAMS]), NPARAMS), carray(_f64(s[RADII]), n),
-            carray(f_pp[0], (n, 3)))
+            carray(f_pp[0], (n, 3)), carray(_f64(s[DEBT]), n))
         if i != -2 and gap >= 0.0 and m < carray(_f64(s[PARAMS]), NPARAMS)[0]:
             s[HELD] += 1
             if TIMED:
@@ -166,6 +167,7 @@ def publish(slots, *, ids, order, pos, radii, fallback_address, hold=None):
         slots[LABELS] = _addr(hold.labels, np.int64, (n,))
         slots[ROT] = _addr(hold.R, np.float64, (ncomp, 3, 3))
         slots[PARAMS] = _addr(hold.params, np.float64, (NPARAMS,))
+        slots[DEBT] = _addr(hold.debt, np.float64, (n,))
         slots[NPAIRS] = npairs
         slots[NCOMP] = ncomp
         slots[HOLDING] = 1

@@ -39,7 +39,7 @@ only the spheres that moved; every other sphere i carries a_i < EPS, the motion 
 held through (the sum of its :func:`sphere_motion` m_i since its own last re-solve).  Its pairs
 then hold only while m_ij < EPS - max(a_i, a_j) (:class:`HoldState`'s ``debt``: each near pair's
 denominator scaled by 1 - a/EPS; the far pairs' bound compared with EPS - max a, params[5]; when
-that bound decides nothing the callback goes to Python, which measures per sphere).
+that bound decides nothing, every pair is measured against its own threshold, :func:`held_motion`).
 
 A wall or an applied field (both normal to z, issue 23) break the invariance in part: only
 translations parallel to the wall and rotations about z remain symmetries.  With a wall at
@@ -302,6 +302,22 @@ def relative_motion(pos, pos_last, radii, rp, labels, R):
             if m2 > worst2:
                 worst2 = m2
     return math.sqrt(worst2)
+
+
+@njit(cache=True)
+def held_motion(pos, pos_last, radii, rp, labels, R, debt, eps):
+    """The rule's m over every pair with each sphere's held motion a_i (local re-solves):
+    max_ij m_ij eps / (eps - max(a_i, a_j)), so that it is below eps exactly when every pair
+    is below its own threshold eps - max(a_i, a_j) (all a_i < eps)."""
+    n = pos.shape[0]
+    worst = 0.0
+    for i in range(n):
+        for j in range(i + 1, n):
+            m = math.sqrt(_pair_motion2(pos, pos_last, radii, rp, labels, R, i, j))
+            m *= eps / (eps - max(debt[i], debt[j]))
+            if m > worst:
+                worst = m
+    return worst
 
 
 @njit(cache=True)

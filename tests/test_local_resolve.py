@@ -11,7 +11,8 @@ from lammps_plugin.bem.solver import Solver
 from lammps_plugin.bem.testing import packed_ball
 from conftest import ROOT
 from lammps_plugin.runner import INPUTS_DIR, run_deck
-from lammps_plugin.update_rule import HoldState, hold_near, near_pairs, relative_motion, sphere_motion
+from lammps_plugin.update_rule import (HoldState, held_motion, hold_near, near_pairs, relative_motion,
+                                       sphere_motion)
 
 RP = 1e-5
 
@@ -97,6 +98,21 @@ def test_sphere_motion_is_the_pairs_measure_per_sphere():
         assert m[i] == pytest.approx(best, rel=1e-14)
 
 
+def test_held_motion_measures_each_pair_against_its_own_threshold():
+    """held_motion (the all-pairs check when the far pairs' bound decides nothing): without
+    held motion relative_motion itself; with a_i it is max_ij m_ij eps / (eps - max(a_i, a_j))."""
+    c, r, _, rng = _ball(20)
+    x = c + rng.normal(scale=1e-3 * RP, size=c.shape)
+    labels = np.zeros(20, np.int64)
+    R = np.eye(3)[None].copy()
+    eps = 3e-3
+    assert held_motion(x, c, r, RP, labels, R, np.zeros(20), eps) == relative_motion(x, c, r, RP, labels, R)
+    debt = rng.uniform(0, 0.9 * eps, 20)
+    want = max(relative_motion(x[[i, j]], c[[i, j]], r[[i, j]], RP, labels[[i, j]], R) * eps
+               / (eps - max(debt[i], debt[j])) for i in range(20) for j in range(i + 1, 20))
+    assert held_motion(x, c, r, RP, labels, R, debt, eps) == pytest.approx(want, rel=1e-14)
+
+
 def test_held_motion_lowers_the_pairs_threshold():
     """A near pair whose sphere was held through a = 0.6 eps holds only while its own m stays
     below eps - a = 0.4 eps: moved to 0.3 eps it holds, to 0.5 eps not; a >= eps is refused;
@@ -123,13 +139,16 @@ IMPACT = {"data": str(INPUTS_DIR / "agglomerates" / "agglomerate_np500_seed1.dat
           "dump_every": 1000, "settle_window": 0}
 
 
-def test_a_local_impact_follows_the_global_one(tmp_path):
+def test_a_local_impact_follows_the_global_one(tmp_path, monkeypatch):
     """The 500-primary agglomerate's first 1,000 steps against the wall (kappa_p = 10, the
     adaptive rule) with local re-solves and with global ones: local re-solves are made, and
     positions agree to 1e-12 m (1e-7 r_p; measured 1.8e-13, the dump's 10 digits) and
     velocities to 2e-6 m/s (1e-5 of v_im; measured 3.2e-7): the held forces' error, ~1e-3 of
     the electrostatic forces, over 2.5 us.  A wrong local solve (a row of the operator, a sign)
-    moves them by orders of magnitude more."""
+    moves them by orders of magnitude more.  The compiled callback (which holds, and hands
+    every decision its bound cannot make to Python) and the Python one give the same run to the
+    bit: the same re-solves, the same end state."""
+    from lammps_plugin import coupling
     from test_restart import final_frame
 
     g = run_deck(INPUTS_DIR / "impact.lmp", IMPACT, tmp_path / "global", progress=False)
@@ -138,6 +157,11 @@ def test_a_local_impact_follows_the_global_one(tmp_path):
     assert loc.summary["gmres_residual_max"] <= 1e-4
     _, a, _ = final_frame(tmp_path / "global")
     _, b, _ = final_frame(tmp_path / "local")
+    monkeypatch.setattr(coupling.Coupling, "compiled_hold", False)
+    py = run_deck(INPUTS_DIR / "impact.lmp", dict(IMPACT, bem_local=1), tmp_path / "python", progress=False)
+    for key in ("n_bem_updates", "n_bem_local", "n_bem_skipped"):
+        assert py.summary[key] == loc.summary[key], key
+    np.testing.assert_array_equal(final_frame(tmp_path / "python")[1], b)
     assert np.abs(a[:, 2:5] - b[:, 2:5]).max() <= 1e-12           # x, y, z [m]
     assert np.abs(a[:, 5:8] - b[:, 5:8]).max() <= 2e-6            # vx, vy, vz [m/s]
 
