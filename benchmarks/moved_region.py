@@ -190,9 +190,18 @@ def main(argv=None) -> int:
     if args.cmd == "record":
         if args.out.exists():
             p.error(f"{args.out} exists: give a new file")
+        if not args.out.parent.is_dir():
+            p.error(f"{args.out}: its folder {args.out.parent} does not exist")
+        if args.out.suffix != ".npz":
+            p.error(f"{args.out}: allowed: a file name ending in .npz (numpy adds it otherwise)")
+        from lammps_plugin.deck_ranges import DeckError
+
         v = dict(DEFAULT, data=args.data)
         v.update({k: val for k, val in args.var})
-        record(args.out, v)
+        try:
+            record(args.out, v)
+        except DeckError as exc:                    # a bad -var: the deck's one line
+            p.error(str(exc))
     else:
         if not args.path.is_file():
             p.error(f"{args.path}: no such file")
