@@ -238,6 +238,32 @@ def _external_field(external_field, points):
 
 
 # ----------------------------------------------------------------------------- solver
+def _inexact_krylov(x, Bf, residual, operator, correction, bnorm, tol, maxiter, field_tol):
+    """The solve's iteration (global and local): ``Bf`` the field of ``x`` (degree L + 1, to
+    ``field_tol``), ``residual(x, Bf)`` = b - A x; while |b - A x| > tol |b| (``bnorm``), GMRES
+    for the correction y (A y = r) with ``operator(v, t)`` = A v evaluated to relative accuracy
+    t, then x += y and Bf += ``correction(y, t)`` at the accuracy y's size needs.  Inexact
+    Krylov: with |r| = res |b| the operator needs relative accuracy only ~ 0.1 tol / res (0.05
+    and a 3e-3 cap for margin); GMRES aims at 0.7 tol (margin for the inexact matvec: the true
+    residual decides).  Returns (x, Bf, GMRES iterations, the true relative residual)."""
+    it = 0
+    while True:
+        r = residual(x, Bf)
+        rn = np.linalg.norm(r)
+        res = rn / bnorm if bnorm > 0 else 0.0
+        if res <= tol or it >= maxiter:
+            return x, Bf, it, res
+        tol_mv = min(3e-3, max(field_tol, 0.05 * tol / res))
+        y, k, _ = gmres(lambda v: operator(v, tol_mv), r.ravel(), tol=0.7 * tol * bnorm / rn,
+                        maxiter=maxiter - it, final_residual=False)
+        it += k
+        y = y.reshape(x.shape)
+        x = x + y
+        yn = np.linalg.norm(y)
+        tol_y = min(3e-3, max(field_tol, field_tol * np.linalg.norm(x) / yn)) if yn > 0 else field_tol
+        Bf = Bf + correction(y, tol_y)
+
+
 class _Rows:
     """A :class:`RowPartition` for one local re-solve: every evaluation fills the rows ``S``
     only (on every rank alike: nothing to gather)."""
@@ -432,6 +458,14 @@ class Solver:
         self._t = (self._t[1], t) if t is not None else (None, None)
         return res
 
+    def _check_converged(self, res, it, what=""):
+        if not (res <= self.tol):
+            msg = (f"BEM GMRES{what} did not converge: relative residual {res:.3e} > tol "
+                   f"{self.tol:.1e} after {it} iterations")
+            if self.on_fail == "raise":
+                raise RuntimeError(msg)
+            warnings.warn(msg, BEMConvergenceWarning, stacklevel=3)
+
     def solve_local(self, centers, spheres, t=None):
         """Re-solve the spheres ``spheres`` (indices) only, the others' densities kept as the
         last solve left them (or as :meth:`rotate_warm_start` turned them): rows S of A x = b,
@@ -485,30 +519,11 @@ class Solver:
                 return B
 
             bnorm = np.linalg.norm(-scale * en_coeffs(Bmono))
-            xS = x[S].copy()
-            it = 0
-            while True:
-                r = -xS - scale * en_coeffs(Bf)
-                rn = np.linalg.norm(r)
-                res = rn / bnorm if bnorm > 0 else 0.0
-                if res <= self.tol or it >= self.maxiter:
-                    break
-                tol_mv = min(3e-3, max(field_tol, 0.05 * self.tol / res))
-                y, k, _ = gmres(lambda v: v + (scale * en_coeffs(among(v, L, tol_mv))).ravel(), r.ravel(),
-                                tol=0.7 * self.tol * bnorm / rn, maxiter=self.maxiter - it,
-                                final_residual=False)
-                it += k
-                y = y.reshape(S.size, nc - 1)
-                xS = xS + y
-                yn = np.linalg.norm(y)
-                tol_y = min(3e-3, max(field_tol, field_tol * np.linalg.norm(xS) / yn)) if yn > 0 else field_tol
-                Bf = Bf + among(y, L + 1, tol_y)
-        if not (res <= self.tol):
-            msg = (f"BEM GMRES (local re-solve of {S.size} spheres) did not converge: relative "
-                   f"residual {res:.3e} > tol {self.tol:.1e} after {it} iterations")
-            if self.on_fail == "raise":
-                raise RuntimeError(msg)
-            warnings.warn(msg, BEMConvergenceWarning, stacklevel=2)
+            xS, Bf, it, res = _inexact_krylov(
+                x[S].copy(), Bf, lambda xS, Bf: -xS - scale * en_coeffs(Bf),
+                lambda v, t: v + (scale * en_coeffs(among(v, L, t))).ravel(),
+                lambda y, t: among(y, L + 1, t), bnorm, self.tol, self.maxiter, field_tol)
+        self._check_converged(res, it, f" (local re-solve of {S.size} spheres)")
         x[S] = xS
         self._x = x
         self._dx = None                          # no predictor step across a local re-solve
@@ -648,36 +663,11 @@ class Solver:
                     x = x + alpha * dx_prev
                 Bf = local(coeffs(x, True), L + 1, field_tol)
 
-            tol_mv = field_tol
-
-            def matvec(v):
-                return v + (scale * en_coeffs(local(coeffs(v, False), L, tol_mv))).ravel()
-
-            it = 0
-            while True:
-                r = -x - scale * (en_coeffs(Bf) + en_ext)          # b - A x
-                rn = np.linalg.norm(r)
-                res = rn / bnorm if bnorm > 0 else 0.0
-                if res <= self.tol or it >= self.maxiter:
-                    break
-                # inexact Krylov: the correction y (A y = r, |r| = res |b|) needs the
-                # operator only to relative accuracy ~ 0.1 tol / res (0.05 and a 3e-3 cap for margin)
-                tol_mv = min(3e-3, max(field_tol, 0.05 * self.tol / res))
-                # aim at 0.7 tol: margin for the inexact matvec (the true residual decides)
-                y, k, _ = gmres(matvec, r.ravel(), tol=0.7 * self.tol * bnorm / rn,
-                                maxiter=self.maxiter - it, final_residual=False)
-                it += k
-                y = y.reshape(N, nc - 1)
-                x = x + y
-                yn = np.linalg.norm(y)
-                tol_y = min(3e-3, max(field_tol, field_tol * np.linalg.norm(x) / yn)) if yn > 0 else field_tol
-                Bf = Bf + local(coeffs(y, False), L + 1, tol_y)
-            if not (res <= self.tol):
-                msg = (f"BEM GMRES did not converge: relative residual {res:.3e} > tol "
-                       f"{self.tol:.1e} after {it} iterations")
-                if self.on_fail == "raise":
-                    raise RuntimeError(msg)
-                warnings.warn(msg, BEMConvergenceWarning, stacklevel=2)
+            x, Bf, it, res = _inexact_krylov(
+                x, Bf, lambda x, Bf: -x - scale * (en_coeffs(Bf) + en_ext),             # b - A x
+                lambda v, t: v + (scale * en_coeffs(local(coeffs(v, False), L, t))).ravel(),
+                lambda y, t: local(coeffs(y, False), L + 1, t), bnorm, self.tol, self.maxiter, field_tol)
+            self._check_converged(res, it)
         else:
             x, it, res = np.zeros((N, nc - 1)), 0, 0.0
             x_start = None
