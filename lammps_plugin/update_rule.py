@@ -392,9 +392,9 @@ class HoldState:
         # held through; a near pair then holds while m_ij < eps - max(a_i, a_j), i.e. its m
         # scaled by eps / (eps - max(a_i, a_j)) stays below eps (every a_i < eps)
         self.debt = np.zeros(n) if debt is None else np.array(debt, float)
-        a = np.maximum(self.debt[self.pi], self.debt[self.pj]) if len(pairs) else np.zeros(0)
-        if np.any(a >= eps):
+        if np.any(self.debt >= eps) or np.any(self.debt < 0.0):
             raise ValueError("HoldState: a sphere held through m >= eps must be re-solved first")
+        a = np.maximum(self.debt[self.pi], self.debt[self.pj]) if len(pairs) else np.zeros(0)
         denom = denom * (1.0 - a / eps)
         self.inv_d2 = np.ascontiguousarray(1.0 / denom ** 2)
         self.labels = components(pairs, n)

@@ -264,20 +264,6 @@ def _inexact_krylov(x, Bf, residual, operator, correction, bnorm, tol, maxiter, 
         Bf = Bf + correction(y, tol_y)
 
 
-class _Rows:
-    """A :class:`RowPartition` for one local re-solve: every evaluation fills the rows ``S``
-    only (on every rank alike: nothing to gather)."""
-
-    def __init__(self, S):
-        self.S = S
-
-    def mine(self, n: int) -> np.ndarray:
-        return self.S
-
-    def gather(self, out: np.ndarray) -> np.ndarray:
-        return out
-
-
 class Solver:
     """Reusable solver for fixed radii, charges and dielectric constants.
 
@@ -490,19 +476,13 @@ class Solver:
         x = np.array(self._x, float).reshape(N, nc - 1)
         with _blas_serial():
             tree = spheretree.build_tree(centers, self.radii) if N >= self.tree_min else None
-            self._lists = {}
             C = np.zeros((N, nc))
             C[:, 0] = self.c00
             C[:, 1:] = x
             # every rank computes the rows S itself, by the treecode (whose targets are the
             # spheres; the FMM's are cells too)
-            part, self.part = self.part, _Rows(S)
-            far, self.far_field = self.far_field, "tree"
-            try:
-                Bf = self._local(centers, C, L + 1, field_tol, tree)[S]
-                Bmono = self._local_monopoles(centers, L + 1, field_tol, tree)[S]
-            finally:
-                self.part, self.far_field = part, far
+            Bf = self._local(centers, C, L + 1, field_tol, tree, rows=S)[S]
+            Bmono = self._local_monopoles(centers, L + 1, field_tol, tree, rows=S)[S]
             cS, rS = np.ascontiguousarray(centers[S]), np.ascontiguousarray(self.radii[S])
             tables = translate.sparse_tables(L)
             kern = translate.m2l_local if self._parallel else translate.m2l_local_serial
@@ -551,30 +531,33 @@ class Solver:
             return centers, self.radii, C
         return wall.with_images(centers, self.radii, C, self.wall_z, self.beta)
 
-    def _local(self, centers, C, Q, tol_f, tree=None):
+    def _local(self, centers, C, Q, tol_f, tree=None, rows=None):
         """Local coefficients (N, (Q+1)^2) of the potential of the other spheres (and of every
         sphere's wall image) on each S_i (far spheres through the cells of ``tree``, a
         :class:`.spheretree.SphereTree` over the sources of :meth:`_sources`: by the FMM of
         :mod:`.fmm`, or by the treecode when ``far_field == "tree"``); under MPI each rank
-        computes its rows (:class:`.partition.RowPartition`) and every rank gets all of them."""
+        computes its rows (:class:`.partition.RowPartition`) and every rank gets all of them.
+        ``rows``: only these targets, on every rank alike, by the treecode (a local re-solve;
+        the other rows of the result are undefined)."""
         N = self.N
         sc, sr, C = self._sources(centers, C)
         B = np.empty((len(sc), (Q + 1) ** 2))
-        mine = self.part.mine(N)
-        if tree is not None and self._far() == "tree":
+        mine = self.part.mine(N) if rows is None else rows
+        gather = self.part.gather if rows is None else (lambda out: out)
+        if tree is not None and (self._far() == "tree" or rows is not None):
             t = tree
             spheretree.m2l_local_tree(
                 sc, sr, C, self.L, Q, float(np.log(tol_f)),
                 spheretree.acceptance(self.L, tol_f), t.z, t.R, t.perm, t.first, t.count,
                 t.child0, t.nchild, *translate.sparse_tables(self.L), spheretree.m2m_table(self.L), B, mine)
-            return self.part.gather(B[:N])
+            return gather(B[:N])
         if tree is not None:
             return fmm.m2l_local_fmm(sc, sr, C, self.L, Q, tol_f, tree,
                                      self._fmm_lists(tree, tol_f), B, part=self.part, n_targets=N)
         kern = translate.m2l_local if self._parallel else translate.m2l_local_serial
         kern(sc, sr, C, self.L, Q, self.L,
              float(np.log(tol_f)), *translate.sparse_tables(self.L), B, mine)
-        return self.part.gather(B[:N])
+        return gather(B[:N])
 
     def _far(self):
         """The far-field path this solver takes from tree_min on: "fmm" or "tree"."""
@@ -589,19 +572,20 @@ class Solver:
             self._lists[key] = fmm.interaction_lists(tree, spheretree.acceptance(self.L, key))
         return self._lists[key]
 
-    def _local_monopoles(self, centers, Q, tol_f, tree=None):
+    def _local_monopoles(self, centers, Q, tol_f, tree=None, rows=None):
+        """The fixed monopoles' local coefficients on each sphere (``rows``: as in :meth:`_local`)."""
         N = self.N
         C = np.zeros((N, self.grid.ncoef))
         C[:, 0] = self.c00
         sc, sr, C = self._sources(centers, C)
         B = np.empty((len(sc), (Q + 1) ** 2))
-        if tree is not None and self._far() == "fmm":
+        if tree is not None and self._far() == "fmm" and rows is None:
             return fmm.m2l_local_fmm(sc, sr, C, self.L, Q, tol_f, tree,
                                      self._fmm_lists(tree, tol_f), B, pcap=0, part=self.part, n_targets=N)
         kern = translate.monopole_local if self._parallel else translate.monopole_local_serial
         kern(sc, sr, sr * C[:, 0], Q, float(np.log(tol_f)),
-             translate.legendre_norms(Q), B, self.part.mine(N))
-        return self.part.gather(B[:N])
+             translate.legendre_norms(Q), B, self.part.mine(N) if rows is None else rows)
+        return self.part.gather(B[:N]) if rows is None else B[:N]
 
     def _solve_m2l(self, centers, external_field, alpha=0.0, use_step=False):
         g = self.grid

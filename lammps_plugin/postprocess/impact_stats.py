@@ -70,8 +70,6 @@ def thermo(run_dir) -> dict[str, np.ndarray]:
     read with the wheel's ``lammps.formats.LogFile``); steps repeated at the driver's chunk
     boundaries are kept once, and each resumed session replaces what the sessions before it
     logged after its checkpoint."""
-    from lammps.formats import LogFile
-
     cols: dict[str, list] = {}
     last = -1
     import re
@@ -85,7 +83,7 @@ def thermo(run_dir) -> dict[str, np.ndarray]:
     for k_session, path in enumerate([Path(run_dir) / "log.lammps", *resumed]):
         if not path.exists():
             continue
-        runs = _complete_lines_log(path, LogFile)
+        runs = _complete_lines_log(path)
         if k_session > 0 and runs and runs[0].get("Step"):
             first = runs[0]["Step"][0]        # the checkpoint step: cut the first session there
             keep = [k for k, st in enumerate(cols.get("Step", [])) if st < first]
@@ -101,10 +99,12 @@ def thermo(run_dir) -> dict[str, np.ndarray]:
     return {k: np.asarray(v, dtype=float) for k, v in cols.items()}
 
 
-def _complete_lines_log(path: Path, LogFile) -> list:
+def _complete_lines_log(path: Path) -> list:
     """``LogFile(path).runs``, reading only the log's complete lines: a log cut inside a line
     (a kill while LAMMPS wrote it) ends at its last whole line, so the caller sees where its
     thermo stops, instead of LogFile's float() failing on a number cut in half."""
+    from lammps.formats import LogFile
+
     data = path.read_bytes()
     if not data or data.endswith(b"\n"):
         return LogFile(str(path)).runs
