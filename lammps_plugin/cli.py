@@ -64,12 +64,15 @@ class Parser(argparse.ArgumentParser):
 
 def interruptible(body) -> int:
     """``return interruptible(lambda: ...)`` in a benchmark's main: 0 when ``body`` ends, and
-    Ctrl-C (also inside a numba kernel, :func:`is_interrupt`) one line, ``error: interrupted``,
-    exit 130; the rows printed so far stay complete."""
+    Ctrl-C (also inside a numba kernel, :func:`is_interrupt`, or inside a run of
+    :func:`lammps_plugin.runner.run_deck`, which stops with RunInterrupted) one line,
+    ``error: interrupted``, exit 130; the rows printed so far stay complete."""
+    from .runner import RunInterrupted      # a run_deck inside the benchmark stopped by Ctrl-C
+
     try:
         body()
-    except (KeyboardInterrupt, SystemError) as exc:
-        if not is_interrupt(exc):
+    except (KeyboardInterrupt, SystemError, RunInterrupted) as exc:
+        if not (isinstance(exc, RunInterrupted) or is_interrupt(exc)):
             raise
         print("error: interrupted", file=sys.stderr)
         return 130
