@@ -17,10 +17,11 @@ so a run holds and solves at exactly the same steps either way.
 
 Layout of ``slots`` (int64): the data addresses of ids, order, pos, radii and of the last
 solve's :class:`lammps_plugin.update_rule.HoldState` (pos_last, forces_last, pi, pj, inv_d2,
-gfar, labels, R, params); N, the number of near pairs, the number of fragments, holding
+gfar, labels, R, params; members and first, its fragments grouped, at the end); N, the number of near pairs, the number of fragments, holding
 (0/1), the number of callbacks held here since the last :func:`take_held`, the fallback's
-address, the time-stamp ticks spent, and the address of the hold's per-sphere held motions
-(``debt``, local re-solves).
+address, the time-stamp ticks spent, the address of the hold's per-sphere held motions
+(``debt``, local re-solves), members, first, and the number of held callbacks that measured
+all pairs.
 """
 from __future__ import annotations
 
@@ -38,8 +39,8 @@ from .coupling import gather_and_hold   # (coupling imports this module only whe
 from .update_rule import NPARAMS
 
 (IDS, ORDER, POS, RADII, POS_LAST, F_LAST, PI, PJ, INV_D2, GFAR, LABELS, ROT, PARAMS,
- N, NPAIRS, NCOMP, HOLDING, HELD, FALLBACK, TICKS, DEBT) = range(21)
-NSLOTS = 21
+ N, NPAIRS, NCOMP, HOLDING, HELD, FALLBACK, TICKS, DEBT, MEMBERS, FIRST, HELD_ALL) = range(24)
+NSLOTS = 24
 
 #: the time-stamp counter read by the callback (x86: rdtsc, constant rate on current CPUs);
 #: elsewhere LLVM's cycle counter may trap in user space, so the callback is not timed there
@@ -103,15 +104,16 @@ def _held(caller, ntimestep, nlocal, tag_p, x_pp, f_pp):
     if s[HOLDING] == 1 and nlocal == n:
         npairs = s[NPAIRS]
         ncomp = s[NCOMP]
-        i, j, d, gap, m = gather_and_hold(
+        i, j, d, gap, m, full = gather_and_hold(
             carray(x_pp[0], (n, 3)), carray(tag_p, n), carray(_i64(s[ORDER]), n), carray(_i64(s[IDS]), n),
             carray(_f64(s[POS]), (n, 3)), carray(_f64(s[POS_LAST]), (n, 3)), carray(_f64(s[F_LAST]), (n, 3)),
             carray(_i64(s[PI]), npairs), carray(_i64(s[PJ]), npairs), carray(_f64(s[INV_D2]), npairs),
             carray(_f64(s[GFAR]), (ncomp, ncomp)), carray(_i64(s[LABELS]), n),
-            carray(_f64(s[ROT]), (ncomp, 3, 3)), carray(_f64(s[PARAMS]), NPARAMS), carray(_f64(s[RADII]), n),
+            carray(_i64(s[MEMBERS]), n), carray(_i64(s[FIRST]), ncomp + 1), carray(_f64(s[ROT]), (ncomp, 3, 3)), carray(_f64(s[PARAMS]), NPARAMS), carray(_f64(s[RADII]), n),
             carray(f_pp[0], (n, 3)), carray(_f64(s[DEBT]), n))
         if i != -2 and gap >= 0.0 and m < carray(_f64(s[PARAMS]), NPARAMS)[0]:
             s[HELD] += 1
+            s[HELD_ALL] += full
             if TIMED:
                 s[TICKS] += _ticks() - t0
             return
@@ -165,6 +167,8 @@ def publish(slots, *, ids, order, pos, radii, fallback_address, hold=None):
         slots[INV_D2] = _addr(hold.inv_d2, np.float64, (npairs,))
         slots[GFAR] = _addr(hold.gfar, np.float64, (ncomp, ncomp))
         slots[LABELS] = _addr(hold.labels, np.int64, (n,))
+        slots[MEMBERS] = _addr(hold.members, np.int64, (n,))
+        slots[FIRST] = _addr(hold.first, np.int64, (ncomp + 1,))
         slots[ROT] = _addr(hold.R, np.float64, (ncomp, 3, 3))
         slots[PARAMS] = _addr(hold.params, np.float64, (NPARAMS,))
         slots[DEBT] = _addr(hold.debt, np.float64, (n,))
@@ -185,13 +189,15 @@ class TickClock:
         return dt / dk if TIMED and dk > 0 and dt > 0.01 else 0.0
 
 
-def take_held(slots, clock: TickClock | None = None) -> tuple[int, float]:
-    """(callbacks held in compiled code, their time [s]) since the last call; resets both.
-    The time needs ``clock`` (0.0 without one, where untimed, or before 10 ms have passed)."""
-    k, ticks = int(slots[HELD]), int(slots[TICKS])
+def take_held(slots, clock: TickClock | None = None) -> tuple[int, int, float]:
+    """(callbacks held in compiled code, how many of them measured all pairs, their time [s])
+    since the last call; resets them.  The time needs ``clock`` (0.0 without one, where
+    untimed, or before 10 ms have passed)."""
+    k, k_all, ticks = int(slots[HELD]), int(slots[HELD_ALL]), int(slots[TICKS])
     slots[HELD] = 0
+    slots[HELD_ALL] = 0
     rate = clock.rate() if clock is not None else 0.0
     if ticks and not rate:
-        return k, 0.0          # the ticks wait for a later call, when the rate is known
+        return k, k_all, 0.0          # the ticks wait for a later call, when the rate is known
     slots[TICKS] = 0
-    return k, ticks * rate
+    return k, k_all, ticks * rate

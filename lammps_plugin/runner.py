@@ -622,17 +622,35 @@ def check_neutral_overrides(deck, variables: dict, given) -> None:
     """A command line that sets (``given``: the names typed) an electrostatics variable of a
     run that is neutral (``charged 0`` in ``variables`` or the deck's default) would be run
     without it: refused, one line naming the variable.  Only for what a user typed
-    (driver/run.py): a sweep's ``fixed`` variables reach its neutral cases too, by design."""
+    (driver/run.py): a sweep's ``fixed`` variables reach its neutral cases too, by design.  A
+    charged run: ``bem_local 1`` in Coulomb mode is refused the same way (:func:`_check_local_needs_bem`)."""
     accepted = deck_variables(Path(deck).resolve())
     if "charged" not in accepted:
         return
     if _float_or_none(variables.get("charged", accepted["charged"])) != 0.0:
+        _check_local_needs_bem(variables, given, accepted)
         return
     for name in ELECTROSTATICS_VARS:
         if name in given and name in accepted:
             how = "-var charged 0" if "charged" in given else "charged 0, the deck's default"
             raise DeckError(f"{name}: {variables[name]} acts only on a charged run and this one is neutral ({how}); "
                             f"add -var charged 1, or leave {name} out")
+
+
+def _check_local_needs_bem(variables: dict, given, accepted: dict) -> None:
+    """``-var bem_local 1`` typed for a charged run in Coulomb mode (kappa_p = kappa_0, no field:
+    exact pairwise forces, no surface charge to re-solve) would do nothing: refused, one line.
+    Like the neutral check, only for what a user typed."""
+    if "bem_local" not in given or not all(k in accepted for k in ("bem_local", "kappa_p", "kappa_0")):
+        return
+    def value(k):
+        return _float_or_none(variables.get(k, accepted[k]))
+
+    efield = value("efield") if "efield" in accepted else 0.0
+    if value("bem_local") == 1.0 and value("kappa_p") == value("kappa_0") and not efield:
+        raise DeckError(f"bem_local: 1 re-solves the BEM's surface charges, and with kappa_p = kappa_0 "
+                        f"({variables.get('kappa_p', accepted['kappa_p'])}) there are none (Coulomb mode: exact "
+                        "pairwise forces at every solve); allowed here: 0")
 
 
 def _resolve_radii(variables: dict, values: dict, accepted: dict) -> None:

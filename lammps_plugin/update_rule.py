@@ -124,6 +124,27 @@ def fragments(pos: np.ndarray, radii: np.ndarray, rp: float, link_gap: float = L
 
 
 @njit(cache=True)
+def group_by_label(labels, ncomp):
+    """(members, first): the sphere indices sorted by fragment, increasing inside each (a
+    counting sort), and the offsets: fragment c is members[first[c]:first[c + 1]].  The
+    callback's per-fragment sums run over these in local variables (summing straight into
+    per-fragment arrays chains every update through memory: ~3x slower at 50 spheres)."""
+    n = labels.shape[0]
+    first = np.zeros(ncomp + 1, np.int64)
+    for i in range(n):
+        first[labels[i] + 1] += 1
+    for c in range(ncomp):
+        first[c + 1] += first[c]
+    fill = first[:ncomp].copy()
+    members = np.empty(n, np.int64)
+    for i in range(n):
+        c = labels[i]
+        members[fill[c]] = i
+        fill[c] += 1
+    return members, first
+
+
+@njit(cache=True)
 def fit_rotations(pos, pos_last, labels, R):
     """Best-fit proper rotations R_c, written into R (ncomp, 3, 3).
 
@@ -138,44 +159,68 @@ def fit_rotations(pos, pos_last, labels, R):
     (not from the previous callback's R, whose composition along a tumbling path would
     accumulate an arbitrary spin) and with a regularised Newton matrix, R is the smallest
     rotation that turns the axis.  R of a single sphere (A = 0) is the identity."""
+    members, first = group_by_label(labels, R.shape[0])
+    fit_grouped(pos, pos_last, members, first, R)
+
+
+@njit(cache=True)
+def fit_grouped(pos, pos_last, members, first, R):
+    """:func:`fit_rotations` with the fragments given as (members, first) of
+    :func:`group_by_label` (what the callback keeps from the solve)."""
     ncomp = R.shape[0]
-    cnt = np.zeros(ncomp)
-    m0 = np.zeros((ncomp, 3))
-    m1 = np.zeros((ncomp, 3))
-    for i in range(pos.shape[0]):
-        c = labels[i]
-        cnt[c] += 1.0
-        for k in range(3):
-            m0[c, k] += pos_last[i, k]
-            m1[c, k] += pos[i, k]
-    for c in range(ncomp):
-        for k in range(3):
-            m0[c, k] /= max(cnt[c], 1.0)
-            m1[c, k] /= max(cnt[c], 1.0)
-    A = np.zeros((ncomp, 3, 3))
-    s2 = np.zeros(ncomp)
-    for i in range(pos.shape[0]):
-        c = labels[i]
-        for a in range(3):
-            s2[c] += (pos_last[i, a] - m0[c, a]) ** 2
-            for b in range(3):
-                A[c, a, b] += (pos[i, a] - m1[c, a]) * (pos_last[i, b] - m0[c, b])
+    Ac = np.empty((3, 3))
     for c in range(ncomp):
         for a in range(3):
             for b in range(3):
                 R[c, a, b] = 1.0 if a == b else 0.0
-        if cnt[c] < 2.0 or s2[c] <= 0.0:
+        lo, hi = first[c], first[c + 1]
+        cnt = float(hi - lo)
+        if cnt < 2.0:
             continue
-        for a in range(3):                        # dimensionless: tr M ~ 1 at the optimum
-            for b in range(3):
-                A[c, a, b] /= s2[c]
+        m00 = m01 = m02 = m10 = m11 = m12 = 0.0
+        for t in range(lo, hi):
+            i = members[t]
+            m00 += pos_last[i, 0]
+            m01 += pos_last[i, 1]
+            m02 += pos_last[i, 2]
+            m10 += pos[i, 0]
+            m11 += pos[i, 1]
+            m12 += pos[i, 2]
+        m00 /= cnt
+        m01 /= cnt
+        m02 /= cnt
+        m10 /= cnt
+        m11 /= cnt
+        m12 /= cnt
+        s2 = a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
+        for t in range(lo, hi):
+            i = members[t]
+            p0, p1, p2 = pos[i, 0] - m10, pos[i, 1] - m11, pos[i, 2] - m12
+            l0, l1, l2 = pos_last[i, 0] - m00, pos_last[i, 1] - m01, pos_last[i, 2] - m02
+            s2 += l0 ** 2
+            s2 += l1 ** 2
+            s2 += l2 ** 2
+            a00 += p0 * l0
+            a01 += p0 * l1
+            a02 += p0 * l2
+            a10 += p1 * l0
+            a11 += p1 * l1
+            a12 += p1 * l2
+            a20 += p2 * l0
+            a21 += p2 * l1
+            a22 += p2 * l2
+        if s2 <= 0.0:
+            continue
+        Ac[0, 0], Ac[0, 1], Ac[0, 2] = a00 / s2, a01 / s2, a02 / s2   # dimensionless: tr M ~ 1 at the optimum
+        Ac[1, 0], Ac[1, 1], Ac[1, 2] = a10 / s2, a11 / s2, a12 / s2
+        Ac[2, 0], Ac[2, 1], Ac[2, 2] = a20 / s2, a21 / s2, a22 / s2
         converged = False
         for it in range(60):
             w0 = w1 = w2 = 0.0
             dot = 0.0
             for k in range(3):
                 r0, r1, r2 = R[c, 0, k], R[c, 1, k], R[c, 2, k]
-                a0, a1, a2 = A[c, 0, k], A[c, 1, k], A[c, 2, k]
+                a0, a1, a2 = Ac[0, k], Ac[1, k], Ac[2, k]
                 w0 += r1 * a2 - r2 * a1
                 w1 += r2 * a0 - r0 * a2
                 w2 += r0 * a1 - r1 * a0
@@ -185,7 +230,7 @@ def fit_rotations(pos, pos_last, labels, R):
             # from the optimum) take Mueller's step w = g / |tr M| instead
             h00 = h11 = h22 = h01 = h02 = h12 = 0.0
             for k in range(3):
-                a0, a1, a2 = A[c, 0, k], A[c, 1, k], A[c, 2, k]
+                a0, a1, a2 = Ac[0, k], Ac[1, k], Ac[2, k]
                 r0, r1, r2 = R[c, 0, k], R[c, 1, k], R[c, 2, k]
                 h00 += a0 * r0
                 h11 += a1 * r1
@@ -227,19 +272,22 @@ def fit_rotations(pos, pos_last, labels, R):
             u0, u1, u2 = w0 / th, w1 / th, w2 / th
             cs, sn = math.cos(th), math.sin(th)
             t = 1.0 - cs
-            Q = np.empty((3, 3))           # Rodrigues: rotation by th about u
-            Q[0, 0] = cs + t * u0 * u0
-            Q[0, 1] = t * u0 * u1 - sn * u2
-            Q[0, 2] = t * u0 * u2 + sn * u1
-            Q[1, 0] = t * u1 * u0 + sn * u2
-            Q[1, 1] = cs + t * u1 * u1
-            Q[1, 2] = t * u1 * u2 - sn * u0
-            Q[2, 0] = t * u2 * u0 - sn * u1
-            Q[2, 1] = t * u2 * u1 + sn * u0
-            Q[2, 2] = cs + t * u2 * u2
-            R[c] = Q @ R[c]
+            q00 = cs + t * u0 * u0             # Rodrigues: rotation by th about u, times R_c
+            q01 = t * u0 * u1 - sn * u2
+            q02 = t * u0 * u2 + sn * u1
+            q10 = t * u1 * u0 + sn * u2
+            q11 = cs + t * u1 * u1
+            q12 = t * u1 * u2 - sn * u0
+            q20 = t * u2 * u0 - sn * u1
+            q21 = t * u2 * u1 + sn * u0
+            q22 = cs + t * u2 * u2
+            for k in range(3):
+                r0, r1, r2 = R[c, 0, k], R[c, 1, k], R[c, 2, k]
+                R[c, 0, k] = q00 * r0 + q01 * r1 + q02 * r2
+                R[c, 1, k] = q10 * r0 + q11 * r1 + q12 * r2
+                R[c, 2, k] = q20 * r0 + q21 * r1 + q22 * r2
         if not converged:                        # rare (a start near a saddle): Kabsch by SVD
-            U, S, Vt = np.linalg.svd(np.ascontiguousarray(A[c].T))
+            U, S, Vt = np.linalg.svd(np.ascontiguousarray(Ac.T))
             V = Vt.T
             Rc = V @ U.T
             if np.linalg.det(Rc) < 0.0:
@@ -256,6 +304,8 @@ def fit_rotations(pos, pos_last, labels, R):
             nrm = math.sqrt(R[c, 0, k] ** 2 + R[c, 1, k] ** 2 + R[c, 2, k] ** 2)
             for a in range(3):
                 R[c, a, k] /= nrm
+
+
 
 
 def rigid_rotations(pos, pos_last, labels, ncomp):
@@ -400,6 +450,7 @@ class HoldState:
         self.labels = components(pairs, n)
         ncomp = int(self.labels.max()) + 1 if n else 1
         self.R = identity_rotations(ncomp)
+        self.members, self.first = group_by_label(self.labels, ncomp)
         z = np.zeros((ncomp, 3))
         np.add.at(z, self.labels, self.pos_last)
         z /= np.bincount(self.labels, minlength=ncomp)[:, None]
@@ -412,49 +463,56 @@ class HoldState:
 
 
 @njit(cache=True)
-def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, R, params, radii, order, f_out):
+def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, members, first, R, params, radii,
+              order, f_out):
     """One callback of the rule at linear cost (module docstring): fit the fragments' rotations
     into R, then (status, m, i, j, gap): status 1 = the far pairs' bound decides nothing (the
     caller measures all pairs); else m over the near pairs and their smallest surface gap
     ``gap`` [m] of the pair (i, j) (i = -1: no near pairs), and if m < eps and gap >= 0 the held
-    forces R_c(i) F_i^last [N] written into f_out[order[i]]."""
+    forces R_c(i) F_i^last [N] written into f_out[order[i]].  (members, first): the fragments
+    as :func:`group_by_label` gives them."""
     eps, rp, G = params[0], params[1], params[2]
     n = pos.shape[0]
     ncomp = R.shape[0]
-    fit_rotations(pos, pos_last, labels, R)
-    cnt = np.zeros(ncomp)
-    wb = np.zeros((ncomp, 3))
-    db = np.zeros((ncomp, 3))
+    fit_grouped(pos, pos_last, members, first, R)
     w = np.empty((n, 3))
-    for k in range(n):
-        c = labels[k]
-        cnt[c] += 1.0
-        for a in range(3):
-            w[k, a] = pos[k, a] - (R[c, a, 0] * pos_last[k, 0] + R[c, a, 1] * pos_last[k, 1]
-                                   + R[c, a, 2] * pos_last[k, 2])
-            wb[c, a] += w[k, a]
-            db[c, a] += pos[k, a] - pos_last[k, a]
-    for c in range(ncomp):
-        for a in range(3):
-            wb[c, a] /= cnt[c]
-            db[c, a] /= cnt[c]
-    W2 = np.zeros(ncomp)
-    D2 = np.zeros(ncomp)
-    for k in range(n):
-        c = labels[k]
-        sw = 0.0
-        sd = 0.0
-        for a in range(3):
-            sw += (w[k, a] - wb[c, a]) ** 2
-            sd += (pos[k, a] - pos_last[k, a] - db[c, a]) ** 2
-        W2[c] = max(W2[c], sw)
-        D2[c] = max(D2[c], sd)
+    db = np.empty((ncomp, 3))
+    dmax = np.empty(ncomp)
     bound = 0.0
     for c in range(ncomp):
-        bound = max(bound, 2.0 * math.sqrt(W2[c]) / (G + rp))
+        lo, hi = first[c], first[c + 1]
+        r00, r01, r02 = R[c, 0, 0], R[c, 0, 1], R[c, 0, 2]
+        r10, r11, r12 = R[c, 1, 0], R[c, 1, 1], R[c, 1, 2]
+        r20, r21, r22 = R[c, 2, 0], R[c, 2, 1], R[c, 2, 2]
+        wb0 = wb1 = wb2 = d0 = d1 = d2 = 0.0
+        for t in range(lo, hi):
+            k = members[t]
+            l0, l1, l2 = pos_last[k, 0], pos_last[k, 1], pos_last[k, 2]
+            w0 = pos[k, 0] - (r00 * l0 + r01 * l1 + r02 * l2)
+            w1 = pos[k, 1] - (r10 * l0 + r11 * l1 + r12 * l2)
+            w2 = pos[k, 2] - (r20 * l0 + r21 * l1 + r22 * l2)
+            w[k, 0], w[k, 1], w[k, 2] = w0, w1, w2
+            wb0 += w0
+            wb1 += w1
+            wb2 += w2
+            d0 += pos[k, 0] - l0
+            d1 += pos[k, 1] - l1
+            d2 += pos[k, 2] - l2
+        cnt = float(hi - lo)
+        wb0, wb1, wb2, d0, d1, d2 = wb0 / cnt, wb1 / cnt, wb2 / cnt, d0 / cnt, d1 / cnt, d2 / cnt
+        W2 = D2 = 0.0
+        for t in range(lo, hi):
+            k = members[t]
+            W2 = max(W2, (w[k, 0] - wb0) ** 2 + (w[k, 1] - wb1) ** 2 + (w[k, 2] - wb2) ** 2)
+            D2 = max(D2, (pos[k, 0] - pos_last[k, 0] - d0) ** 2 + (pos[k, 1] - pos_last[k, 1] - d1) ** 2
+                     + (pos[k, 2] - pos_last[k, 2] - d2) ** 2)
+        db[c, 0], db[c, 1], db[c, 2] = d0, d1, d2
+        dmax[c] = math.sqrt(D2)
+        bound = max(bound, 2.0 * math.sqrt(W2) / (G + rp))
+    for c in range(ncomp):
         for c2 in range(c + 1, ncomp):
             dd = math.sqrt((db[c, 0] - db[c2, 0]) ** 2 + (db[c, 1] - db[c2, 1]) ** 2 + (db[c, 2] - db[c2, 2]) ** 2)
-            bound = max(bound, (dd + math.sqrt(D2[c]) + math.sqrt(D2[c2])) / (gfar[c, c2] + rp))
+            bound = max(bound, (dd + dmax[c] + dmax[c2]) / (gfar[c, c2] + rp))
     if bound >= eps - params[5]:            # (params[5]: the largest motion already held through)
         return 1, np.inf, -1, -1, np.inf
     worst2 = 0.0
@@ -463,16 +521,19 @@ def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, R, param
     for t in range(pi.shape[0]):
         i = pi[t]
         j = pj[t]
-        b2 = 0.0
-        for a in range(3):
-            b = w[i, a] - w[j, a]
-            b2 += b * b
-        if b2 * inv_d2[t] > worst2:
-            worst2 = b2 * inv_d2[t]
-        g = math.sqrt((pos[i, 0] - pos[j, 0]) ** 2 + (pos[i, 1] - pos[j, 1]) ** 2
-                      + (pos[i, 2] - pos[j, 2]) ** 2) - radii[i] - radii[j]
-        if g < gap:
-            gap, bi, bj = g, i, j
+        b0 = w[i, 0] - w[j, 0]
+        b1 = w[i, 1] - w[j, 1]
+        b2 = w[i, 2] - w[j, 2]
+        v = (b0 * b0 + b1 * b1 + b2 * b2) * inv_d2[t]
+        if v > worst2:
+            worst2 = v
+        # the smallest surface gap; its square root only where it may be below the current one
+        d2 = (pos[i, 0] - pos[j, 0]) ** 2 + (pos[i, 1] - pos[j, 1]) ** 2 + (pos[i, 2] - pos[j, 2]) ** 2
+        lim = gap + radii[i] + radii[j]
+        if lim > 0.0 and d2 < lim * lim:
+            g = math.sqrt(d2) - radii[i] - radii[j]
+            if g < gap:
+                gap, bi, bj = g, i, j
     m = max(math.sqrt(worst2), frame_motion(pos, pos_last, radii, labels, R, params))
     if m < eps and gap >= 0.0:
         write_held(forces_last, labels, R, order, f_out)
@@ -503,7 +564,7 @@ def held_forces(pos, pos_last, forces_last, radii, rp, labels, eps, wall_z=None,
     out = np.empty((len(pos), 3))
     order = np.arange(len(pos))
     status, m, _, _, _ = hold_near(pos, st.pos_last, st.forces_last, st.pi, st.pj, st.inv_d2, st.gfar,
-                                   st.labels, st.R, st.params, radii, order, out)
+                                   st.labels, st.members, st.first, st.R, st.params, radii, order, out)
     if status == 1:
         m = max(relative_motion(pos, st.pos_last, radii, float(rp), st.labels, st.R),
                 frame_motion(pos, st.pos_last, radii, st.labels, st.R, st.params))

@@ -128,7 +128,7 @@ def test_held_motion_lowers_the_pairs_threshold():
         x = x0.copy()
         x[1, 0] += frac * eps * denom
         status, m, *_ = hold_near(x, st.pos_last, st.forces_last, st.pi, st.pj, st.inv_d2, st.gfar,
-                                  st.labels, st.R, st.params, r, np.arange(2), out)
+                                  st.labels, st.members, st.first, st.R, st.params, r, np.arange(2), out)
         assert status == 0 and (m < eps) == held, (a, frac, m)
     with pytest.raises(ValueError, match="re-solved first"):
         HoldState(x0, np.ones((2, 3)), r, RP, eps, debt=[eps, 0.0])
@@ -170,6 +170,8 @@ def test_a_local_impact_follows_the_global_one(tmp_path, monkeypatch):
     ({"bem_local": 2}, "bem_local: value '2' is out of range; allowed: 0 or 1"),
     ({"bem_local": 1, "bem_adapt": 0}, "bem_local: 1 needs the adaptive rule (bem_adapt > 0)"),
     ({"bem_local": 1, "bem_adapt": 3e-3, "wall_kappa": 5}, "bem_local: 1 needs the adaptive rule"),
+    ({"bem_local": 1, "bem_adapt": 3e-3, "kappa_p": 1}, "bem_local: 1 re-solves the BEM's surface charges, and "
+                                                        "with kappa_p = kappa_0 (1) there are none"),
 ])
 def test_bad_bem_local_is_one_line(tmp_path, over, text):
     args = [sys.executable, str(ROOT / "driver" / "run.py"), "inputs/impact.lmp", "-var", "charged", "1",

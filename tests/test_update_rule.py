@@ -185,7 +185,7 @@ def test_linear_cost_rule_decides_as_all_pairs():
         x += rng.standard_normal(x.shape) * RP * 10 ** rng.uniform(-8, -2.5)
         out = np.zeros_like(x)
         status, m_near, *_ = hold_near(x, st.pos_last, st.forces_last, st.pi, st.pj, st.inv_d2, st.gfar,
-                                       st.labels, st.R, st.params, r, np.arange(len(x)), out)
+                                       st.labels, st.members, st.first, st.R, st.params, r, np.arange(len(x)), out)
         m_all = relative_motion(x, x0, r, RP, st.labels, st.R)
         if status == 0:
             decided += 1
