@@ -49,6 +49,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import update_rule
+from .update_rule import closest_pair
 from .charges import exponential_surface_charges, net_charges
 
 from .constants import EPS0  # noqa: E402  vacuum permittivity [F/m]
@@ -355,31 +356,20 @@ def sorted_positions(x, tag, order, ids, pos, radii):
 def gather_and_hold(x, tag, order, ids, pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, members,
                     first, R, params, radii, f, debt):
     """A held-forces callback in one call: :func:`gather`, then :func:`update_rule.hold_near`
-    (linear cost) or, when its bound decides nothing, the closest pair and m over all pairs
-    (:func:`closest_pair`, :func:`update_rule.relative_motion`; with spheres held through motion
-    ``debt`` (local re-solves) each pair against its own threshold,
-    :func:`update_rule.held_motion`).  Forces are written into
-    ``f`` when held (m < eps, no patch shells intersecting).  Returns (i, j, d, gap, m, full):
-    i = -2 if LAMMPS reordered its atoms; (i, j) the closest pair found, centre distance d
-    and surface gap [m] (gap < 0: patch shells intersect); full = 1 if all pairs were measured."""
+    (the near pairs exactly, the far ones bounded and measured only where the bound reaches the
+    threshold; with spheres held through motion ``debt`` (local re-solves) each pair against its
+    own threshold).  Forces are written into ``f`` when held (m < eps, no patch shells
+    intersecting).  Returns (i, j, d, gap, m, full): i = -2 if LAMMPS reordered its atoms;
+    (i, j) the closest pair found, centre distance d and surface gap [m] (gap < 0: patch
+    shells intersect); full = 1 if far pairs were measured one by one."""
     if not gather(x, tag, order, ids, pos):
         return -2, -2, 0.0, 0.0, np.inf, 0
     status, m, i, j, gap = update_rule.hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels,
-                                                 members, first, R, params, radii, order, f)
-    if status == 0:
-        d = gap + radii[i] + radii[j] if i >= 0 else np.inf
-        return i, j, d, gap, m, 0
-    i, j, d, gap = closest_pair(pos, radii)
+                                                 members, first, R, params, radii, debt, order, f)
+    d = gap + radii[i] + radii[j] if i >= 0 else np.inf
     if gap < 0.0:
-        return i, j, d, gap, np.inf, 1
-    if params[5] > 0.0:                   # spheres held through motion (local re-solves): their pairs' own thresholds
-        m = update_rule.held_motion(pos, pos_last, radii, params[1], labels, R, debt, params[0])
-    else:
-        m = update_rule.relative_motion(pos, pos_last, radii, params[1], labels, R)
-    m = max(m, update_rule.frame_motion(pos, pos_last, radii, labels, R, params))
-    if m < params[0]:
-        update_rule.write_held(forces_last, labels, R, order, f)
-    return i, j, d, gap, m, 1
+        m = np.inf
+    return i, j, d, gap, m, status
 
 
 @njit(cache=True)
@@ -389,34 +379,6 @@ def scatter_rows(src, order, dst):
         o = order[k]
         for a in range(3):
             dst[o, a] = src[k, a]
-
-
-@njit(cache=True)
-def closest_pair(x, radii):
-    """(i, j, centre distance, surface gap) [m] of the pair whose spheres (``radii`` [m]) are
-    closest surface to surface (O(N^2); N ~ 50-1000)."""
-    n = x.shape[0]
-    bi = bj = -1
-    uniform = True
-    for k in range(n):
-        uniform = uniform and radii[k] == radii[0]
-    if uniform:             # equal radii: the closest centres, no square root per pair
-        best = np.inf
-        for i in range(n):
-            for j in range(i + 1, n):
-                d2 = (x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2
-                if d2 < best:
-                    best, bi, bj = d2, i, j
-        d = math.sqrt(best)
-        return bi, bj, d, d - 2.0 * radii[0]
-    best = gap = np.inf
-    for i in range(n):
-        for j in range(i + 1, n):
-            d = math.sqrt((x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2)
-            g = d - radii[i] - radii[j]
-            if g < gap:
-                best, gap, bi, bj = d, g, i, j
-    return bi, bj, best, gap
 
 
 @dataclass

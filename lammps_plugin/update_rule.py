@@ -29,17 +29,20 @@ and d_i = x_i - x_i^last, a far pair in one fragment has |r_ij - R_c r_ij^last| 
 and a pair across fragments c, c' has |d_i - d_j| <= |mean_c d - mean_c' d| + max_c |d_k -
 mean_c d| + max_c' |...| over a denominator >= g_cc' + r_p, g_cc' a lower bound of their
 gap at the last solve (>= LINK_GAP r_p; from the fragments' centroids and extents when
-they are far apart).  When that bound is below EPS the decision is the all-pairs one
-(m < EPS exactly when the near pairs' m is), and no far pair can have come into contact
-(EPS <= 0.1 < LINK_GAP / (LINK_GAP + 1)); otherwise the callback measures all pairs, as
-before, without storing anything per pair.
+they are far apart).  The bounds are taken fragment by fragment and pair of fragments by
+pair of fragments: where one is below EPS its pairs cannot reach EPS; where it is not, that
+fragment's (or those two fragments') far pairs are measured one by one, without storing
+anything per pair.  So the decision is the all-pairs one (m < EPS exactly when every pair's
+m is), and while m < EPS no far pair can have come into contact (EPS <= 0.1 < LINK_GAP /
+(LINK_GAP + 1)): the closest gap is searched over the near pairs only, and over every pair
+once a far pair has moved by EPS.
 
 Local re-solves (``bem_local 1``, :meth:`lammps_plugin.coupling.Coupling._local_update`) re-solve
 only the spheres that moved; every other sphere i carries a_i < EPS, the motion its forces were
 held through (the sum of its :func:`sphere_motion` m_i since its own last re-solve).  Its pairs
 then hold only while m_ij < EPS - max(a_i, a_j) (:class:`HoldState`'s ``debt``: each near pair's
-denominator scaled by 1 - a/EPS; the far pairs' bound compared with EPS - max a, params[5]; when
-that bound decides nothing, every pair is measured against its own threshold, :func:`held_motion`).
+denominator scaled by 1 - a/EPS; the far pairs' bounds compared with EPS - max a, params[5]; where
+a bound decides nothing, its pairs are measured each against its own threshold, :func:`held_motion`).
 
 A wall or an applied field (both normal to z, issue 23) break the invariance in part: only
 translations parallel to the wall and rotations about z remain symmetries.  With a wall at
@@ -158,9 +161,36 @@ def fit_rotations(pos, pos_last, labels, R):
     spin about their axis is not determined by the positions: starting from the identity
     (not from the previous callback's R, whose composition along a tumbling path would
     accumulate an arbitrary spin) and with a regularised Newton matrix, R is the smallest
-    rotation that turns the axis.  R of a single sphere (A = 0) is the identity."""
+    rotation that turns the axis (for a dimer, two spheres, given in closed form:
+    :func:`_dimer_rotation`).  R of a single sphere (A = 0) is the identity."""
     members, first = group_by_label(labels, R.shape[0])
     fit_grouped(pos, pos_last, members, first, R)
+
+
+@njit(cache=True)
+def _dimer_rotation(pos, pos_last, i, j, Rc):
+    """A dimer's rotation in closed form, into Rc (3, 3): the smallest rotation that turns its
+    axis u (at the last solve) onto its axis v now, R = 1 + K + K^2 / (1 + u.v), K = [u x v]x --
+    what the iteration converges to for two points (their spin about the axis is not
+    determined).  False (Rc untouched) if an axis vanishes or turned by more than 120 degrees."""
+    u0, u1, u2 = pos_last[j, 0] - pos_last[i, 0], pos_last[j, 1] - pos_last[i, 1], pos_last[j, 2] - pos_last[i, 2]
+    v0, v1, v2 = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]
+    nu = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    nv = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    if not (nu > 0.0 and nv > 0.0):
+        return False
+    fu, fv = 1.0 / nu, 1.0 / nv
+    u0, u1, u2, v0, v1, v2 = u0 * fu, u1 * fu, u2 * fu, v0 * fv, v1 * fv, v2 * fv
+    cs = u0 * v0 + u1 * v1 + u2 * v2
+    if not cs > -0.5:
+        return False
+    k0, k1, k2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+    f = 1.0 / (1.0 + cs)
+    d = 1.0 - f * (k0 * k0 + k1 * k1 + k2 * k2)      # K^2 = k k^T - |k|^2 1
+    Rc[0, 0], Rc[0, 1], Rc[0, 2] = d + f * k0 * k0, f * k0 * k1 - k2, f * k0 * k2 + k1
+    Rc[1, 0], Rc[1, 1], Rc[1, 2] = f * k1 * k0 + k2, d + f * k1 * k1, f * k1 * k2 - k0
+    Rc[2, 0], Rc[2, 1], Rc[2, 2] = f * k2 * k0 - k1, f * k2 * k1 + k0, d + f * k2 * k2
+    return True
 
 
 @njit(cache=True)
@@ -168,7 +198,6 @@ def fit_grouped(pos, pos_last, members, first, R):
     """:func:`fit_rotations` with the fragments given as (members, first) of
     :func:`group_by_label` (what the callback keeps from the solve)."""
     ncomp = R.shape[0]
-    Ac = np.empty((3, 3))
     for c in range(ncomp):
         for a in range(3):
             for b in range(3):
@@ -176,6 +205,8 @@ def fit_grouped(pos, pos_last, members, first, R):
         lo, hi = first[c], first[c + 1]
         cnt = float(hi - lo)
         if cnt < 2.0:
+            continue
+        if hi - lo == 2 and _dimer_rotation(pos, pos_last, members[lo], members[lo + 1], R[c]):
             continue
         m00 = m01 = m02 = m10 = m11 = m12 = 0.0
         for t in range(lo, hi):
@@ -211,33 +242,49 @@ def fit_grouped(pos, pos_last, members, first, R):
             a22 += p2 * l2
         if s2 <= 0.0:
             continue
-        Ac[0, 0], Ac[0, 1], Ac[0, 2] = a00 / s2, a01 / s2, a02 / s2   # dimensionless: tr M ~ 1 at the optimum
-        Ac[1, 0], Ac[1, 1], Ac[1, 2] = a10 / s2, a11 / s2, a12 / s2
-        Ac[2, 0], Ac[2, 1], Ac[2, 2] = a20 / s2, a21 / s2, a22 / s2
+        f = 1.0 / s2                              # dimensionless: tr M ~ 1 at the optimum
+        a00, a01, a02, a10, a11, a12, a20, a21, a22 = (a00 * f, a01 * f, a02 * f, a10 * f, a11 * f, a12 * f,
+                                                       a20 * f, a21 * f, a22 * f)
+        # R_c and A in registers (r_ab = R[c, a, b]); R = 1 to start
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
         converged = False
         for it in range(60):
-            w0 = w1 = w2 = 0.0
-            dot = 0.0
-            for k in range(3):
-                r0, r1, r2 = R[c, 0, k], R[c, 1, k], R[c, 2, k]
-                a0, a1, a2 = Ac[0, k], Ac[1, k], Ac[2, k]
-                w0 += r1 * a2 - r2 * a1
-                w1 += r2 * a0 - r0 * a2
-                w2 += r0 * a1 - r1 * a0
-                dot += r0 * a0 + r1 * a1 + r2 * a2
-            # Newton step: solve (tr M - sym M) w = g with M = A R^T (the Hessian of
-            # tr(R^T A) over rotations); where that matrix is not positive definite (far
-            # from the optimum) take Mueller's step w = g / |tr M| instead
+            # gradient g = sum_k R e_k x A e_k, tr M, and sym M with M = A R^T
+            w0 = w1 = w2 = dot = 0.0
             h00 = h11 = h22 = h01 = h02 = h12 = 0.0
-            for k in range(3):
-                a0, a1, a2 = Ac[0, k], Ac[1, k], Ac[2, k]
-                r0, r1, r2 = R[c, 0, k], R[c, 1, k], R[c, 2, k]
-                h00 += a0 * r0
-                h11 += a1 * r1
-                h22 += a2 * r2
-                h01 += 0.5 * (a0 * r1 + a1 * r0)
-                h02 += 0.5 * (a0 * r2 + a2 * r0)
-                h12 += 0.5 * (a1 * r2 + a2 * r1)
+            w0 += r10 * a20 - r20 * a10
+            w1 += r20 * a00 - r00 * a20
+            w2 += r00 * a10 - r10 * a00
+            dot += r00 * a00 + r10 * a10 + r20 * a20
+            h00 += a00 * r00
+            h11 += a10 * r10
+            h22 += a20 * r20
+            h01 += 0.5 * (a00 * r10 + a10 * r00)
+            h02 += 0.5 * (a00 * r20 + a20 * r00)
+            h12 += 0.5 * (a10 * r20 + a20 * r10)
+            w0 += r11 * a21 - r21 * a11
+            w1 += r21 * a01 - r01 * a21
+            w2 += r01 * a11 - r11 * a01
+            dot += r01 * a01 + r11 * a11 + r21 * a21
+            h00 += a01 * r01
+            h11 += a11 * r11
+            h22 += a21 * r21
+            h01 += 0.5 * (a01 * r11 + a11 * r01)
+            h02 += 0.5 * (a01 * r21 + a21 * r01)
+            h12 += 0.5 * (a11 * r21 + a21 * r11)
+            w0 += r12 * a22 - r22 * a12
+            w1 += r22 * a02 - r02 * a22
+            w2 += r02 * a12 - r12 * a02
+            dot += r02 * a02 + r12 * a12 + r22 * a22
+            h00 += a02 * r02
+            h11 += a12 * r12
+            h22 += a22 * r22
+            h01 += 0.5 * (a02 * r12 + a12 * r02)
+            h02 += 0.5 * (a02 * r22 + a22 * r02)
+            h12 += 0.5 * (a12 * r22 + a22 * r12)
+            # Newton step: solve (tr M - sym M) w = g (the Hessian of tr(R^T A) over rotations);
+            # where that matrix is not positive definite (far from the optimum) take Mueller's
+            # step w = g / |tr M| instead
             tr = h00 + h11 + h22
             # collinear points (a dimer) leave the spin about their axis undetermined: the
             # regularisation keeps the step there at round-off / 1e-6 (no spurious spin)
@@ -250,12 +297,13 @@ def fit_grouped(pos, pos_last, members, first, R):
                    + b02 * (b01 * b12 - b11 * b02))
             newton = d1 > 0.0 and d2 > 0.0 and det > 0.0
             if newton:
-                i00 = (b11 * b22 - b12 * b12) / det
-                i01 = (b02 * b12 - b01 * b22) / det
-                i02 = (b01 * b12 - b02 * b11) / det
-                i11 = (b00 * b22 - b02 * b02) / det
-                i12 = (b01 * b02 - b00 * b12) / det
-                i22 = (b00 * b11 - b01 * b01) / det
+                idet = 1.0 / det
+                i00 = (b11 * b22 - b12 * b12) * idet
+                i01 = (b02 * b12 - b01 * b22) * idet
+                i02 = (b01 * b12 - b02 * b11) * idet
+                i11 = (b00 * b22 - b02 * b02) * idet
+                i12 = (b01 * b02 - b00 * b12) * idet
+                i22 = (b00 * b11 - b01 * b01) * idet
                 w0, w1, w2 = (i00 * w0 + i01 * w1 + i02 * w2, i01 * w0 + i11 * w1 + i12 * w2,
                               i02 * w0 + i12 * w1 + i22 * w2)
             else:
@@ -269,43 +317,64 @@ def fit_grouped(pos, pos_last, members, first, R):
                 break
             if th > 1.0:                         # trust region: at most 1 rad per step
                 w0, w1, w2, th = w0 / th, w1 / th, w2 / th, 1.0
-            u0, u1, u2 = w0 / th, w1 / th, w2 / th
-            cs, sn = math.cos(th), math.sin(th)
-            t = 1.0 - cs
-            q00 = cs + t * u0 * u0             # Rodrigues: rotation by th about u, times R_c
-            q01 = t * u0 * u1 - sn * u2
-            q02 = t * u0 * u2 + sn * u1
-            q10 = t * u1 * u0 + sn * u2
-            q11 = cs + t * u1 * u1
-            q12 = t * u1 * u2 - sn * u0
-            q20 = t * u2 * u0 - sn * u1
-            q21 = t * u2 * u1 + sn * u0
-            q22 = cs + t * u2 * u2
-            for k in range(3):
-                r0, r1, r2 = R[c, 0, k], R[c, 1, k], R[c, 2, k]
-                R[c, 0, k] = q00 * r0 + q01 * r1 + q02 * r2
-                R[c, 1, k] = q10 * r0 + q11 * r1 + q12 * r2
-                R[c, 2, k] = q20 * r0 + q21 * r1 + q22 * r2
+            # Rodrigues, rotation by th about w / th: Q = cos th + sb [w]x + ta w w^T with
+            # sb = sin(th) / th, ta = (1 - cos th) / th^2; below 1e-3 rad their Taylor series
+            # (next terms th^6 / 720, / 5040, / 40320: below round-off) -- the common case of
+            # a callback, without the libm calls or 1 - cos th's cancellation
+            th2 = th * th
+            if th < 1e-3:
+                cs = 1.0 - th2 * (0.5 - th2 * (1.0 / 24.0))
+                sb = 1.0 - th2 * (1.0 / 6.0 - th2 * (1.0 / 120.0))
+                ta = 0.5 - th2 * (1.0 / 24.0 - th2 * (1.0 / 720.0))
+            else:
+                cs = math.cos(th)
+                sb = math.sin(th) / th
+                ta = (1.0 - cs) / th2
+            q00 = cs + ta * w0 * w0
+            q01 = ta * w0 * w1 - sb * w2
+            q02 = ta * w0 * w2 + sb * w1
+            q10 = ta * w1 * w0 + sb * w2
+            q11 = cs + ta * w1 * w1
+            q12 = ta * w1 * w2 - sb * w0
+            q20 = ta * w2 * w0 - sb * w1
+            q21 = ta * w2 * w1 + sb * w0
+            q22 = cs + ta * w2 * w2
+            r00, r10, r20 = (q00 * r00 + q01 * r10 + q02 * r20, q10 * r00 + q11 * r10 + q12 * r20,
+                               q20 * r00 + q21 * r10 + q22 * r20)
+            r01, r11, r21 = (q00 * r01 + q01 * r11 + q02 * r21, q10 * r01 + q11 * r11 + q12 * r21,
+                               q20 * r01 + q21 * r11 + q22 * r21)
+            r02, r12, r22 = (q00 * r02 + q01 * r12 + q02 * r22, q10 * r02 + q11 * r12 + q12 * r22,
+                               q20 * r02 + q21 * r12 + q22 * r22)
         if not converged:                        # rare (a start near a saddle): Kabsch by SVD
-            U, S, Vt = np.linalg.svd(np.ascontiguousarray(Ac.T))
+            At = np.empty((3, 3))
+            At[0, 0], At[0, 1], At[0, 2] = a00, a10, a20
+            At[1, 0], At[1, 1], At[1, 2] = a01, a11, a21
+            At[2, 0], At[2, 1], At[2, 2] = a02, a12, a22
+            U, S, Vt = np.linalg.svd(At)
             V = Vt.T
             Rc = V @ U.T
             if np.linalg.det(Rc) < 0.0:
                 for k in range(3):
                     V[k, 2] = -V[k, 2]
                 Rc = V @ U.T
-            R[c] = Rc
+            r00, r01, r02 = Rc[0, 0], Rc[0, 1], Rc[0, 2]
+            r10, r11, r12 = Rc[1, 0], Rc[1, 1], Rc[1, 2]
+            r20, r21, r22 = Rc[2, 0], Rc[2, 1], Rc[2, 2]
         # re-orthonormalise (Gram-Schmidt on the columns): round-off of up to 60 Rodrigues products
-        for k in range(3):
-            for kk in range(k):
-                d = R[c, 0, k] * R[c, 0, kk] + R[c, 1, k] * R[c, 1, kk] + R[c, 2, k] * R[c, 2, kk]
-                for a in range(3):
-                    R[c, a, k] -= d * R[c, a, kk]
-            nrm = math.sqrt(R[c, 0, k] ** 2 + R[c, 1, k] ** 2 + R[c, 2, k] ** 2)
-            for a in range(3):
-                R[c, a, k] /= nrm
-
-
+        f = 1.0 / math.sqrt(r00 * r00 + r10 * r10 + r20 * r20)
+        r00, r10, r20 = r00 * f, r10 * f, r20 * f
+        d = r01 * r00 + r11 * r10 + r21 * r20
+        r01, r11, r21 = r01 - d * r00, r11 - d * r10, r21 - d * r20
+        f = 1.0 / math.sqrt(r01 * r01 + r11 * r11 + r21 * r21)
+        r01, r11, r21 = r01 * f, r11 * f, r21 * f
+        d = r02 * r00 + r12 * r10 + r22 * r20
+        r02, r12, r22 = r02 - d * r00, r12 - d * r10, r22 - d * r20
+        d = r02 * r01 + r12 * r11 + r22 * r21
+        r02, r12, r22 = r02 - d * r01, r12 - d * r11, r22 - d * r21
+        f = 1.0 / math.sqrt(r02 * r02 + r12 * r12 + r22 * r22)
+        R[c, 0, 0], R[c, 1, 0], R[c, 2, 0] = r00, r10, r20
+        R[c, 0, 1], R[c, 1, 1], R[c, 2, 1] = r01, r11, r21
+        R[c, 0, 2], R[c, 1, 2], R[c, 2, 2] = r02 * f, r12 * f, r22 * f
 
 
 def rigid_rotations(pos, pos_last, labels, ncomp):
@@ -462,23 +531,37 @@ class HoldState:
                                 1.0 if field else 0.0, float(self.debt.max()) if n else 0.0])
 
 
+@njit(cache=True, inline="always")
+def _scaled_motion(pos, pos_last, radii, rp, labels, R, debt, eps, i, j):
+    """m_ij, over its own threshold when spheres were held through motion (:func:`held_motion`)."""
+    m = math.sqrt(_pair_motion2(pos, pos_last, radii, rp, labels, R, i, j))
+    a = max(debt[i], debt[j])
+    return m * (eps / (eps - a)) if a > 0.0 else m
+
+
 @njit(cache=True)
 def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, members, first, R, params, radii,
-              order, f_out):
-    """One callback of the rule at linear cost (module docstring): fit the fragments' rotations
-    into R, then (status, m, i, j, gap): status 1 = the far pairs' bound decides nothing (the
-    caller measures all pairs); else m over the near pairs and their smallest surface gap
-    ``gap`` [m] of the pair (i, j) (i = -1: no near pairs), and if m < eps and gap >= 0 the held
-    forces R_c(i) F_i^last [N] written into f_out[order[i]].  (members, first): the fragments
-    as :func:`group_by_label` gives them."""
+              debt, order, f_out):
+    """One callback of the rule at linear cost where it can be (module docstring): fit the
+    fragments' rotations into R; m exactly over the near pairs; the far pairs inside each
+    fragment and between each two fragments bounded, and measured pair by pair only where that
+    bound reaches eps - max a (each pair against its own threshold: :func:`held_motion`).
+    Returns (status, m, i, j, gap): status 1 if some far pairs were measured, else 0; m (not
+    the full maximum once it reached eps: the rule re-solves); the closest pair (i, j) and its
+    surface gap ``gap`` [m] -- over the near pairs (no far pair can have closed while m < eps,
+    eps <= 0.1), over every pair (:func:`closest_pair`'s search) when m >= eps after a far pair
+    was measured (i = -1: no pairs).  If m < eps and gap >= 0 the held forces R_c(i) F_i^last
+    [N] are written into f_out[order[i]].  (members, first): the fragments as
+    :func:`group_by_label` gives them; ``debt`` (N,): each sphere's held motion a_i."""
     eps, rp, G = params[0], params[1], params[2]
+    thr = eps - params[5]                   # (params[5]: the largest motion already held through)
     n = pos.shape[0]
     ncomp = R.shape[0]
     fit_grouped(pos, pos_last, members, first, R)
     w = np.empty((n, 3))
     db = np.empty((ncomp, 3))
     dmax = np.empty(ncomp)
-    bound = 0.0
+    wmax = np.empty(ncomp)
     for c in range(ncomp):
         lo, hi = first[c], first[c + 1]
         r00, r01, r02 = R[c, 0, 0], R[c, 0, 1], R[c, 0, 2]
@@ -503,18 +586,17 @@ def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, members,
         W2 = D2 = 0.0
         for t in range(lo, hi):
             k = members[t]
-            W2 = max(W2, (w[k, 0] - wb0) ** 2 + (w[k, 1] - wb1) ** 2 + (w[k, 2] - wb2) ** 2)
-            D2 = max(D2, (pos[k, 0] - pos_last[k, 0] - d0) ** 2 + (pos[k, 1] - pos_last[k, 1] - d1) ** 2
-                     + (pos[k, 2] - pos_last[k, 2] - d2) ** 2)
+            e0, e1, e2 = w[k, 0] - wb0, w[k, 1] - wb1, w[k, 2] - wb2
+            W2 = max(W2, e0 * e0 + e1 * e1 + e2 * e2)
+            e0 = pos[k, 0] - pos_last[k, 0] - d0
+            e1 = pos[k, 1] - pos_last[k, 1] - d1
+            e2 = pos[k, 2] - pos_last[k, 2] - d2
+            D2 = max(D2, e0 * e0 + e1 * e1 + e2 * e2)
         db[c, 0], db[c, 1], db[c, 2] = d0, d1, d2
         dmax[c] = math.sqrt(D2)
-        bound = max(bound, 2.0 * math.sqrt(W2) / (G + rp))
-    for c in range(ncomp):
-        for c2 in range(c + 1, ncomp):
-            dd = math.sqrt((db[c, 0] - db[c2, 0]) ** 2 + (db[c, 1] - db[c2, 1]) ** 2 + (db[c, 2] - db[c2, 2]) ** 2)
-            bound = max(bound, (dd + dmax[c] + dmax[c2]) / (gfar[c, c2] + rp))
-    if bound >= eps - params[5]:            # (params[5]: the largest motion already held through)
-        return 1, np.inf, -1, -1, np.inf
+        wmax[c] = math.sqrt(W2)
+    # the near pairs, exactly, and their smallest surface gap (its square root only where it
+    # may be below the current one)
     worst2 = 0.0
     bi = bj = -1
     gap = np.inf
@@ -527,7 +609,6 @@ def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, members,
         v = (b0 * b0 + b1 * b1 + b2 * b2) * inv_d2[t]
         if v > worst2:
             worst2 = v
-        # the smallest surface gap; its square root only where it may be below the current one
         d2 = (pos[i, 0] - pos[j, 0]) ** 2 + (pos[i, 1] - pos[j, 1]) ** 2 + (pos[i, 2] - pos[j, 2]) ** 2
         lim = gap + radii[i] + radii[j]
         if lim > 0.0 and d2 < lim * lim:
@@ -535,9 +616,56 @@ def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, members,
             if g < gap:
                 gap, bi, bj = g, i, j
     m = max(math.sqrt(worst2), frame_motion(pos, pos_last, radii, labels, R, params))
-    if m < eps and gap >= 0.0:
-        write_held(forces_last, labels, R, order, f_out)
-    return 0, m, bi, bj, gap
+    # the far pairs: a fragment's own, |w_i - w_j| <= 2 max |w - mean w| over >= G + rp; two
+    # fragments', |d_i - d_j| <= |mean d - mean d'| + max |d - mean d| + max' over >= gfar + rp
+    status = 0
+    for c in range(ncomp):
+        if m >= eps:
+            break
+        if 2.0 * wmax[c] / (G + rp) >= thr:
+            status = 1
+            for t in range(first[c], first[c + 1]):
+                i = members[t]
+                for u in range(t + 1, first[c + 1]):
+                    m = max(m, _scaled_motion(pos, pos_last, radii, rp, labels, R, debt, eps, i, members[u]))
+        for c2 in range(c + 1, ncomp):
+            if m >= eps:
+                break
+            # (dd + dmax + dmax') / (gfar + rp) >= thr, without a square root or a division
+            room = thr * (gfar[c, c2] + rp) - dmax[c] - dmax[c2]
+            dd2 = (db[c, 0] - db[c2, 0]) ** 2 + (db[c, 1] - db[c2, 1]) ** 2 + (db[c, 2] - db[c2, 2]) ** 2
+            if room <= 0.0 or dd2 >= room * room:
+                status = 1
+                for t in range(first[c], first[c + 1]):
+                    i = members[t]
+                    for u in range(first[c2], first[c2 + 1]):
+                        m = max(m, _scaled_motion(pos, pos_last, radii, rp, labels, R, debt, eps, i, members[u]))
+    if m < eps:
+        if gap >= 0.0:
+            write_held(forces_last, labels, R, order, f_out)
+    elif status == 1:                       # a far pair moved by eps: it may have closed in too
+        bi, bj, _, gap = closest_pair(pos, radii)
+    return status, m, bi, bj, gap
+
+
+@njit(cache=True)
+def closest_pair(x, radii):
+    """(i, j, centre distance, surface gap) [m] of the pair whose spheres (``radii`` [m]) are
+    closest surface to surface (O(N^2), the square root only where the gap may be smaller;
+    (-1, -1, inf, inf) for fewer than two spheres)."""
+    n = x.shape[0]
+    bi = bj = -1
+    best = gap = np.inf
+    for i in range(n):
+        for j in range(i + 1, n):
+            d2 = (x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2
+            lim = gap + radii[i] + radii[j]
+            if lim > 0.0 and d2 < lim * lim:
+                d = math.sqrt(d2)
+                g = d - radii[i] - radii[j]
+                if g < gap:
+                    best, gap, bi, bj = d, g, i, j
+    return bi, bj, best, gap
 
 
 def identity_rotations(ncomp: int) -> np.ndarray:
@@ -548,8 +676,8 @@ def identity_rotations(ncomp: int) -> np.ndarray:
 
 
 def held_forces(pos, pos_last, forces_last, radii, rp, labels, eps, wall_z=None, field=False):
-    """The last forces rotated with their fragments, or None when the BEM must be re-solved
-    (the callback's rule: :func:`hold_near`, all pairs when its bound decides nothing; a wall
+    """The last forces rotated with their fragments, or None when the BEM must be re-solved or
+    two patch shells intersect (the callback's rule, :func:`hold_near`; a wall
     at ``wall_z`` [m] and an applied ``field`` add the terms of :func:`frame_motion`).
 
     Always None for eps <= 0, no previous solve, or fewer than two spheres.  ``labels`` must
@@ -563,12 +691,8 @@ def held_forces(pos, pos_last, forces_last, radii, rp, labels, eps, wall_z=None,
     radii = np.ascontiguousarray(radii, float)
     out = np.empty((len(pos), 3))
     order = np.arange(len(pos))
-    status, m, _, _, _ = hold_near(pos, st.pos_last, st.forces_last, st.pi, st.pj, st.inv_d2, st.gfar,
-                                   st.labels, st.members, st.first, st.R, st.params, radii, order, out)
-    if status == 1:
-        m = max(relative_motion(pos, st.pos_last, radii, float(rp), st.labels, st.R),
-                frame_motion(pos, st.pos_last, radii, st.labels, st.R, st.params))
-    if not m < eps:
+    _, m, _, _, gap = hold_near(pos, st.pos_last, st.forces_last, st.pi, st.pj, st.inv_d2, st.gfar,
+                                st.labels, st.members, st.first, st.R, st.params, radii, st.debt, order, out)
+    if not (m < eps and gap >= 0.0):
         return None
-    write_held(st.forces_last, st.labels, st.R, order, out)
     return out

@@ -128,7 +128,7 @@ def test_held_motion_lowers_the_pairs_threshold():
         x = x0.copy()
         x[1, 0] += frac * eps * denom
         status, m, *_ = hold_near(x, st.pos_last, st.forces_last, st.pi, st.pj, st.inv_d2, st.gfar,
-                                  st.labels, st.members, st.first, st.R, st.params, r, np.arange(2), out)
+                                  st.labels, st.members, st.first, st.R, st.params, r, st.debt, np.arange(2), out)
         assert status == 0 and (m < eps) == held, (a, frac, m)
     with pytest.raises(ValueError, match="re-solved first"):
         HoldState(x0, np.ones((2, 3)), r, RP, eps, debt=[eps, 0.0])

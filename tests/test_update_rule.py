@@ -124,8 +124,9 @@ def test_bem_adapt_range_is_checked(tmp_path):
 
 def test_rotation_fit_is_kabsch_and_a_dimer_never_spins():
     """fit_rotations (Newton/Mueller iteration) equals the SVD Kabsch solution on random
-    clouds.  A dimer tumbling about an axis off its perpendicular (3,000 callbacks, 1e-3 rad
-    each): its positions cannot show the spin about its own axis, and R stays the smallest
+    clouds.  A dimer (closed form) and a straight trimer (the iteration) tumbling about an axis
+    off their perpendicular (3,000 callbacks, 1e-3 rad each): their positions cannot show the
+    spin about their own axis, and R stays the smallest
     rotation that turns the axis (to 1e-5, the spin the 1e-12 m noise can carry) -- a fit warm-started from the previous
     callback's R drifted by ~1 (random spins) along such a path and rotated the held forces."""
     rng = np.random.default_rng(5)
@@ -140,29 +141,32 @@ def test_rotation_fit_is_kabsch_and_a_dimer_never_spins():
             V[:, 2] *= -1
         Rk = V @ U.T
         assert np.abs(rigid_rotations(x, x0, np.zeros(n, np.int64), 1)[0] - Rk).max() <= 1e-9
-    x0 = np.array([[0.0, 0, 0], [2.06 * RP, 0, 0], [30 * RP, 0, 0]]) + np.array([1.2e-4, -5.6e-5, 3.3e-5])
-    lab = np.array([0, 0, 1])
-    R = rigid_rotations(x0, x0, lab, 2)
-    worst = 0.0
-    for k in range(1, 3001):
-        x = x0.copy()
-        m = x0[:2].mean(0)
-        x[:2] = (x0[:2] - m) @ _rot([0.2, 1.0, 0.3], 1e-3 * k).T + m + 1e-7 * k
-        R = rigid_rotations(x + 1e-12 * rng.standard_normal(x.shape), x0, lab, 2)
-        u0 = (x0[1] - x0[0]) / np.linalg.norm(x0[1] - x0[0])
-        u = (x[1] - x[0]) / np.linalg.norm(x[1] - x[0])
-        v = np.cross(u0, u)
-        K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-        worst = max(worst, np.abs(R[0] - (np.eye(3) + K + K @ K / (1 + u0 @ u))).max())
-    assert worst <= 1e-5 and np.abs(R[1] - np.eye(3)).max() == 0.0
+    for chain in (2, 3):       # a dimer (closed form) and a straight trimer (the iteration)
+        x0 = np.array([[0.0, 0, 0], [2.06 * RP, 0, 0], [4.12 * RP, 0, 0], [30 * RP, 0, 0]])[[0, 1, 2, 3][:chain] + [3]]
+        x0 = x0 + np.array([1.2e-4, -5.6e-5, 3.3e-5])
+        lab = np.array([0] * chain + [1])
+        R = rigid_rotations(x0, x0, lab, 2)
+        worst = 0.0
+        for k in range(1, 3001):
+            x = x0.copy()
+            m = x0[:chain].mean(0)
+            x[:chain] = (x0[:chain] - m) @ _rot([0.2, 1.0, 0.3], 1e-3 * k).T + m + 1e-7 * k
+            R = rigid_rotations(x + 1e-12 * rng.standard_normal(x.shape), x0, lab, 2)
+            u0 = (x0[1] - x0[0]) / np.linalg.norm(x0[1] - x0[0])
+            u = (x[1] - x[0]) / np.linalg.norm(x[1] - x[0])
+            v = np.cross(u0, u)
+            K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+            worst = max(worst, np.abs(R[0] - (np.eye(3) + K + K @ K / (1 + u0 @ u))).max())
+        assert worst <= 1e-5 and np.abs(R[1] - np.eye(3)).max() == 0.0, (chain, worst)
 
 
 def test_linear_cost_rule_decides_as_all_pairs():
     """The callback's linear-cost rule (update_rule.hold_near: near pairs exact, the others
-    bounded) against m over every pair, on the 50-sphere agglomerate cut into three or more fragments
-    that turn (1e-7..1e-2 rad), drift (1e-7..1e-2 r_p) and deform (1e-8..3e-3 r_p): whenever the bound decides (status
-    0), the near pairs' m is below eps exactly when all pairs' m is, the far pairs' m is below
-    eps, and small rigid motions are decided by the bound alone."""
+    bounded, and measured one by one where the bound reaches eps) against m over every pair, on
+    the 50-sphere agglomerate cut into three or more fragments that turn (1e-7..1e-2 rad), drift
+    (1e-7..1e-2 r_p) and deform (1e-8..3e-3 r_p): it holds exactly when all pairs' m < eps, its m
+    never exceeds theirs; where the bounds alone decide (status 0) the far pairs' m is below eps,
+    and small rigid motions are decided by the bounds alone."""
     from lammps_plugin.agglomerate import read_data
     from lammps_plugin.update_rule import HoldState, hold_near
 
@@ -185,12 +189,13 @@ def test_linear_cost_rule_decides_as_all_pairs():
         x += rng.standard_normal(x.shape) * RP * 10 ** rng.uniform(-8, -2.5)
         out = np.zeros_like(x)
         status, m_near, *_ = hold_near(x, st.pos_last, st.forces_last, st.pi, st.pj, st.inv_d2, st.gfar,
-                                       st.labels, st.members, st.first, st.R, st.params, r, np.arange(len(x)), out)
+                                       st.labels, st.members, st.first, st.R, st.params, r, st.debt, np.arange(len(x)), out)
         m_all = relative_motion(x, x0, r, RP, st.labels, st.R)
-        if status == 0:
+        assert m_near <= m_all + 1e-12                        # (round-off of x ~ 1e-5 m)
+        assert (m_near < eps) == (m_all < eps), (m_near, m_all)
+        assert np.all(out == 0.0) != (m_all < eps)            # forces written exactly when held
+        if status == 0 and m_near < eps:                 # held by the bounds alone
             decided += 1
-            assert m_near <= m_all + 1e-12                    # (round-off of x ~ 1e-5 m)
-            assert (m_near < eps) == (m_all < eps), (m_near, m_all)
             near = np.zeros((len(x), len(x)), bool)
             near[st.pi, st.pj] = True
             far = ~near & np.triu(np.ones_like(near), 1)
@@ -201,10 +206,10 @@ def test_linear_cost_rule_decides_as_all_pairs():
             b = x[i] - x[j] - np.where(same[:, None], np.einsum("kab,kb->ka", Rr, a), a)
             den = np.maximum(np.linalg.norm(a, axis=1) - 2 * RP + RP, 1e-3 * RP)
             assert np.max(np.linalg.norm(b, axis=1) / den) < eps
-            held += m_all < eps
-        else:
+        elif status == 1:                                  # far pairs measured one by one
             undecided += 1
-    assert decided > 50 and undecided > 50 and held > 20
+        held += m_all < eps
+    assert decided > 20 and undecided > 50 and held > 50
 
 
 def test_wall_counts_motion_to_and_tilt_against_it():
