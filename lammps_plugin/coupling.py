@@ -359,9 +359,9 @@ def gather_and_hold(x, tag, order, ids, pos, pos_last, forces_last, pi, pj, inv_
     (the near pairs exactly, the far ones bounded and measured only where the bound reaches the
     threshold; with spheres held through motion ``debt`` (local re-solves) each pair against its
     own threshold).  Forces are written into ``f`` when held (m < eps, no patch shells
-    intersecting).  Returns (i, j, d, gap, m, full): i = -2 if LAMMPS reordered its atoms;
+    intersecting).  Returns (i, j, d, gap, m, far): i = -2 if LAMMPS reordered its atoms;
     (i, j) the closest pair found, centre distance d and surface gap [m] (gap < 0: patch
-    shells intersect); full = 1 if far pairs were measured one by one."""
+    shells intersect); far = 1 if far pairs were measured one by one."""
     if not gather(x, tag, order, ids, pos):
         return -2, -2, 0.0, 0.0, np.inf, 0
     status, m, i, j, gap = update_rule.hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels,
@@ -478,7 +478,7 @@ class Coupling:
     last_energy: float = 0.0
     _hold: object = None       # update_rule.HoldState of the last solve (bem_adapt > 0)
     n_skipped: int = 0
-    n_held_allpairs: int = 0   # held callbacks whose decision measured all pairs (update_rule.hold_near)
+    n_held_far: int = 0        # held callbacks that measured far pairs one by one (update_rule.hold_near)
     held_time_s: float = 0.0   # time in held callbacks [s] (compiled: its time-stamp ticks), in bem_time_s too
     n_local: int = 0           # local re-solves (bem_local 1), counted in n_updates too
     report_stats: bool = False
@@ -561,19 +561,20 @@ class Coupling:
     def _gather(self, ntimestep, nlocal, tag, x, f, holding):
         """Positions by id into ``self._pos``, the closest pair, and with ``holding`` the
         adaptive rule's measure m (forces written into ``f`` if held): one numba call.
-        Returns (i, j, d, gap, m, full: 1 if all pairs were measured); rebuilds the id order once
-        if LAMMPS reordered its atoms."""
+        Returns (i, j, d, gap, m, far: 1 if far pairs were measured one by one); rebuilds the id
+        order once if LAMMPS reordered its atoms."""
         for attempt in range(2):
             if holding:
                 h = self._hold
-                i, j, d, gap, m, full = gather_and_hold(x, tag, self._order, self.ids, self._pos, h.pos_last,
-                                                  h.forces_last, h.pi, h.pj, h.inv_d2, h.gfar, h.labels,
-                                                  h.members, h.first, h.R, h.params, self.patch_radii, f, h.debt)
+                i, j, d, gap, m, far = gather_and_hold(x, tag, self._order, self.ids, self._pos, h.pos_last,
+                                                       h.forces_last, h.pi, h.pj, h.inv_d2, h.gfar, h.labels,
+                                                       h.members, h.first, h.R, h.params, self.patch_radii, f,
+                                                       h.debt)
             else:
                 i, j, d, gap = sorted_positions(x, tag, self._order, self.ids, self._pos, self.patch_radii)
-                m, full = np.inf, 0
+                m, far = np.inf, 0
             if i != -2:
-                return i, j, d, gap, m, full
+                return i, j, d, gap, m, far
             self._order = np.ascontiguousarray(np.argsort(np.asarray(tag[:nlocal])), dtype=np.int64)
         raise RuntimeError(f"step {ntimestep}: the local atoms are not the attached ones "
                            "(the BEM coupling needs every atom on one rank)")
@@ -650,7 +651,7 @@ class Coupling:
             pos = self._pos
             adapt = self.settings.adapt
             holding = adapt > 0.0 and self._hold is not None and nlocal > 1
-            i, j, d, gap, m, full = self._gather(ntimestep, nlocal, tag, x, f, holding)
+            i, j, d, gap, m, far = self._gather(ntimestep, nlocal, tag, x, f, holding)
             if self.ranks is not None:                     # rank 0 decides for all
                 gap, m = self.ranks.bcast((gap, m))
             if gap < 0.0:
@@ -662,7 +663,7 @@ class Coupling:
             if holding:
                 if m < adapt:                              # nothing deformed enough: forces held
                     self.n_skipped += 1
-                    self.n_held_allpairs += full
+                    self.n_held_far += far
                     self.held_time_s += time.perf_counter() - t0
                     return
                 if self.solver is not None:               # start GMRES from the turned solution
@@ -767,9 +768,9 @@ class Coupling:
         a reorder the id order); collect the callbacks it held meanwhile."""
         from . import held_callback
 
-        k, k_all, sec = held_callback.take_held(self._slots, self._clock)
+        k, k_far, sec = held_callback.take_held(self._slots, self._clock)
         self.n_skipped += k
-        self.n_held_allpairs += k_all
+        self.n_held_far += k_far
         self.bem_time_s += sec
         self.held_time_s += sec
         hold = None
@@ -822,7 +823,7 @@ class Coupling:
             "bem_time_s": self.bem_time_s,
             "n_bem_updates": self.n_updates,
             "n_bem_skipped": self.n_skipped,
-            "n_bem_held_allpairs": self.n_held_allpairs,
+            "n_bem_held_far": self.n_held_far,
             "bem_held_time_s": self.held_time_s,
             "n_bem_local": self.n_local,
             "gmres_iterations_mean": float(it.mean()) if it.size else 0.0,
@@ -839,7 +840,7 @@ class Coupling:
             self.publish()
         warm = self.solver.warm_state() if self.solver is not None else {"x": np.zeros(0)}
         np.savez(path, ids=self.ids, q=self.charges, n_updates=self.n_updates, n_skipped=self.n_skipped,
-                 n_local=self.n_local, n_held_allpairs=self.n_held_allpairs, held_time_s=self.held_time_s,
+                 n_local=self.n_local, n_held_far=self.n_held_far, held_time_s=self.held_time_s,
                  bem_time_s=self.bem_time_s, iterations=np.asarray(self.iterations, dtype=np.int64),
                  residuals=np.asarray(self.residuals, dtype=float),
                  warm=warm["x"], warm_dx=warm.get("dx", np.zeros(0)), warm_t=warm.get("t", np.zeros(0)),
@@ -855,7 +856,7 @@ class Coupling:
         if "n_local" in d:
             self.n_local = int(d["n_local"])
         if "held_time_s" in d:
-            self.n_held_allpairs, self.held_time_s = int(d["n_held_allpairs"]), float(d["held_time_s"])
+            self.n_held_far, self.held_time_s = int(d["n_held_far"]), float(d["held_time_s"])
         if self.solver is not None and d["warm"].size:   # (a state saved before the predictor: none)
             self.solver.set_warm_state(*(d[k] if k in d else None for k in ("warm", "warm_dx", "warm_t", "warm_ok")))
         if self._fallback_address:

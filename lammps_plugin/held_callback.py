@@ -21,7 +21,7 @@ gfar, labels, R, params; members and first, its fragments grouped, at the end); 
 (0/1), the number of callbacks held here since the last :func:`take_held`, the fallback's
 address, the time-stamp ticks spent, the address of the hold's per-sphere held motions
 (``debt``, local re-solves), members, first, and the number of held callbacks that measured
-all pairs.
+far pairs one by one.
 """
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ from .coupling import gather_and_hold   # (coupling imports this module only whe
 from .update_rule import NPARAMS
 
 (IDS, ORDER, POS, RADII, POS_LAST, F_LAST, PI, PJ, INV_D2, GFAR, LABELS, ROT, PARAMS,
- N, NPAIRS, NCOMP, HOLDING, HELD, FALLBACK, TICKS, DEBT, MEMBERS, FIRST, HELD_ALL) = range(24)
+ N, NPAIRS, NCOMP, HOLDING, HELD, FALLBACK, TICKS, DEBT, MEMBERS, FIRST, HELD_FAR) = range(24)
 NSLOTS = 24
 
 #: the time-stamp counter read by the callback (x86: rdtsc, constant rate on current CPUs);
@@ -104,7 +104,7 @@ def _held(caller, ntimestep, nlocal, tag_p, x_pp, f_pp):
     if s[HOLDING] == 1 and nlocal == n:
         npairs = s[NPAIRS]
         ncomp = s[NCOMP]
-        i, j, d, gap, m, full = gather_and_hold(
+        i, j, d, gap, m, far = gather_and_hold(
             carray(x_pp[0], (n, 3)), carray(tag_p, n), carray(_i64(s[ORDER]), n), carray(_i64(s[IDS]), n),
             carray(_f64(s[POS]), (n, 3)), carray(_f64(s[POS_LAST]), (n, 3)), carray(_f64(s[F_LAST]), (n, 3)),
             carray(_i64(s[PI]), npairs), carray(_i64(s[PJ]), npairs), carray(_f64(s[INV_D2]), npairs),
@@ -113,7 +113,7 @@ def _held(caller, ntimestep, nlocal, tag_p, x_pp, f_pp):
             carray(f_pp[0], (n, 3)), carray(_f64(s[DEBT]), n))
         if i != -2 and gap >= 0.0 and m < carray(_f64(s[PARAMS]), NPARAMS)[0]:
             s[HELD] += 1
-            s[HELD_ALL] += full
+            s[HELD_FAR] += far
             if TIMED:
                 s[TICKS] += _ticks() - t0
             return
@@ -190,14 +190,14 @@ class TickClock:
 
 
 def take_held(slots, clock: TickClock | None = None) -> tuple[int, int, float]:
-    """(callbacks held in compiled code, how many of them measured all pairs, their time [s])
+    """(callbacks held in compiled code, how many of them measured far pairs one by one, their time [s])
     since the last call; resets them.  The time needs ``clock`` (0.0 without one, where
     untimed, or before 10 ms have passed)."""
-    k, k_all, ticks = int(slots[HELD]), int(slots[HELD_ALL]), int(slots[TICKS])
+    k, k_far, ticks = int(slots[HELD]), int(slots[HELD_FAR]), int(slots[TICKS])
     slots[HELD] = 0
-    slots[HELD_ALL] = 0
+    slots[HELD_FAR] = 0
     rate = clock.rate() if clock is not None else 0.0
     if ticks and not rate:
-        return k, k_all, 0.0          # the ticks wait for a later call, when the rate is known
+        return k, k_far, 0.0          # the ticks wait for a later call, when the rate is known
     slots[TICKS] = 0
-    return k, k_all, ticks * rate
+    return k, k_far, ticks * rate

@@ -425,7 +425,8 @@ def relative_motion(pos, pos_last, radii, rp, labels, R):
 
 @njit(cache=True)
 def held_motion(pos, pos_last, radii, rp, labels, R, debt, eps):
-    """The rule's m over every pair with each sphere's held motion a_i (local re-solves):
+    """The rule's m over every pair with each sphere's held motion a_i (local re-solves; the O(N^2)
+    definition :func:`hold_near` reproduces, kept for the tests):
     max_ij m_ij eps / (eps - max(a_i, a_j)), so that it is below eps exactly when every pair
     is below its own threshold eps - max(a_i, a_j) (all a_i < eps)."""
     n = pos.shape[0]

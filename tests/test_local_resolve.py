@@ -99,8 +99,8 @@ def test_sphere_motion_is_the_pairs_measure_per_sphere():
 
 
 def test_held_motion_measures_each_pair_against_its_own_threshold():
-    """held_motion (the all-pairs check when the far pairs' bound decides nothing): without
-    held motion relative_motion itself; with a_i it is max_ij m_ij eps / (eps - max(a_i, a_j))."""
+    """held_motion (the all-pairs definition of the rule with held motions): without held
+    motion relative_motion itself; with a_i it is max_ij m_ij eps / (eps - max(a_i, a_j))."""
     c, r, _, rng = _ball(20)
     x = c + rng.normal(scale=1e-3 * RP, size=c.shape)
     labels = np.zeros(20, np.int64)
@@ -111,6 +111,36 @@ def test_held_motion_measures_each_pair_against_its_own_threshold():
     want = max(relative_motion(x[[i, j]], c[[i, j]], r[[i, j]], RP, labels[[i, j]], R) * eps
                / (eps - max(debt[i], debt[j])) for i in range(20) for j in range(i + 1, 20))
     assert held_motion(x, c, r, RP, labels, R, debt, eps) == pytest.approx(want, rel=1e-14)
+
+
+def test_hold_with_held_motions_decides_as_every_pair_against_its_own_threshold():
+    """hold_near with spheres held through motion a_i (up to 0.9 eps), on the 50-sphere
+    agglomerate cut into three fragments that drift and deform: it holds exactly when
+    held_motion (every pair against eps - max(a_i, a_j)) is below eps, also where the far pairs
+    had to be measured one by one (status 1), and its m never exceeds held_motion's."""
+    from lammps_plugin.agglomerate import read_data
+
+    x0 = read_data(INPUTS_DIR / "agglomerates" / "agglomerate_seed1.data").positions.copy()
+    x0[x0[:, 0] > 1.5 * RP] += [6 * RP, 0, 0]
+    x0[x0[:, 0] < -2.0 * RP] += [-5 * RP, 2 * RP, 0]
+    r = np.full(len(x0), RP)
+    rng = np.random.default_rng(11)
+    eps = 3e-3
+    seen = {(status, held): 0 for status in (0, 1) for held in (False, True)}
+    for trial in range(200):
+        debt = rng.uniform(0, 0.9 * eps, len(x0)) * (rng.uniform(size=len(x0)) < 0.3)
+        st = HoldState(x0, rng.standard_normal(x0.shape), r, RP, eps, debt=debt)
+        x = x0.copy()
+        for c in range(st.labels.max() + 1):
+            x[st.labels == c] += rng.standard_normal(3) * RP * 10 ** rng.uniform(-5, -2.3)
+        x += rng.standard_normal(x.shape) * RP * 10 ** rng.uniform(-8, -3)
+        out = np.zeros_like(x)
+        status, m, *_ = hold_near(x, st.pos_last, st.forces_last, st.pi, st.pj, st.inv_d2, st.gfar, st.labels,
+                                  st.members, st.first, st.R, st.params, r, st.debt, np.arange(len(x)), out)
+        want = held_motion(x, x0, r, RP, st.labels, st.R, st.debt, eps)
+        assert (m < eps) == (want < eps) and m <= want * (1 + 1e-9), (m, want)   # (two roundings of 1 / denom)
+        seen[status, bool(m < eps)] += 1
+    assert min(seen.values()) >= 10, seen
 
 
 def test_held_motion_lowers_the_pairs_threshold():
