@@ -39,18 +39,10 @@ from lammps_plugin.cli import Parser, interruptible  # noqa: E402  one-line erro
 
 
 def import_coupling(rev: str, where: Path):
-    """REV's coupling and update_rule modules (bench_rotations.import_revision's extraction)."""
-    import importlib
-    import shutil
-    import subprocess
+    """REV's coupling and update_rule modules (:func:`revision.import_revision`)."""
+    from revision import import_revision
 
-    tar = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "lammps_plugin"], capture_output=True)
-    if tar.returncode != 0:
-        raise ValueError(f"--against: {rev!r} is not a revision of {ROOT} ({tar.stderr.decode().strip()})")
-    subprocess.run(["tar", "-x", "-C", str(where)], input=tar.stdout, check=True)
-    shutil.move(str(where / "lammps_plugin"), str(where / "lp_rev"))
-    sys.path.insert(0, str(where))
-    return importlib.import_module("lp_rev.coupling"), importlib.import_module("lp_rev.update_rule")
+    return import_revision(rev, where, "coupling", "update_rule")
 
 
 def kernel(coupling, update_rule):

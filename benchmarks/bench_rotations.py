@@ -18,10 +18,7 @@ with the largest force difference between the two versions.  Ctrl-C stops with o
 from __future__ import annotations
 
 import argparse
-import importlib
-import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -72,14 +69,10 @@ def rotation_table(repeats):
 
 
 def import_revision(rev: str, where: Path):
-    """REV's lammps_plugin package, extracted into ``where`` as ``lp_rev`` and imported."""
-    tar = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "lammps_plugin"], capture_output=True)
-    if tar.returncode != 0:
-        raise ValueError(f"--against: {rev!r} is not a revision of {ROOT} ({tar.stderr.decode().strip()})")
-    subprocess.run(["tar", "-x", "-C", str(where)], input=tar.stdout, check=True)
-    shutil.move(str(where / "lammps_plugin"), str(where / "lp_rev"))
-    sys.path.insert(0, str(where))
-    return importlib.import_module("lp_rev.bem.translate"), importlib.import_module("lp_rev.bem.solver")
+    """REV's translate and solver modules (:func:`revision.import_revision`)."""
+    from revision import import_revision as extract
+
+    return extract(rev, where, "bem.translate", "bem.solver")
 
 
 def pair_table(old, repeats):

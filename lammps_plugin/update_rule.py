@@ -167,6 +167,14 @@ def fit_rotations(pos, pos_last, labels, R):
     fit_grouped(pos, pos_last, members, first, R)
 
 
+@njit(cache=True, inline="always")
+def _kabsch_column(r0, r1, r2, a0, a1, a2):
+    """Column k's share of the fit's gradient R e_k x A e_k, of R e_k . A e_k (tr M) and of
+    sym M's six entries (M = A R^T), from column k of R (r) and of A (a)."""
+    return (r1 * a2 - r2 * a1, r2 * a0 - r0 * a2, r0 * a1 - r1 * a0, r0 * a0 + r1 * a1 + r2 * a2,
+            a0 * r0, a1 * r1, a2 * r2, 0.5 * (a0 * r1 + a1 * r0), 0.5 * (a0 * r2 + a2 * r0), 0.5 * (a1 * r2 + a2 * r1))
+
+
 @njit(cache=True)
 def _dimer_rotation(pos, pos_last, i, j, Rc):
     """A dimer's rotation in closed form, into Rc (3, 3): the smallest rotation that turns its
@@ -250,38 +258,12 @@ def fit_grouped(pos, pos_last, members, first, R):
         converged = False
         for it in range(60):
             # gradient g = sum_k R e_k x A e_k, tr M, and sym M with M = A R^T
-            w0 = w1 = w2 = dot = 0.0
-            h00 = h11 = h22 = h01 = h02 = h12 = 0.0
-            w0 += r10 * a20 - r20 * a10
-            w1 += r20 * a00 - r00 * a20
-            w2 += r00 * a10 - r10 * a00
-            dot += r00 * a00 + r10 * a10 + r20 * a20
-            h00 += a00 * r00
-            h11 += a10 * r10
-            h22 += a20 * r20
-            h01 += 0.5 * (a00 * r10 + a10 * r00)
-            h02 += 0.5 * (a00 * r20 + a20 * r00)
-            h12 += 0.5 * (a10 * r20 + a20 * r10)
-            w0 += r11 * a21 - r21 * a11
-            w1 += r21 * a01 - r01 * a21
-            w2 += r01 * a11 - r11 * a01
-            dot += r01 * a01 + r11 * a11 + r21 * a21
-            h00 += a01 * r01
-            h11 += a11 * r11
-            h22 += a21 * r21
-            h01 += 0.5 * (a01 * r11 + a11 * r01)
-            h02 += 0.5 * (a01 * r21 + a21 * r01)
-            h12 += 0.5 * (a11 * r21 + a21 * r11)
-            w0 += r12 * a22 - r22 * a12
-            w1 += r22 * a02 - r02 * a22
-            w2 += r02 * a12 - r12 * a02
-            dot += r02 * a02 + r12 * a12 + r22 * a22
-            h00 += a02 * r02
-            h11 += a12 * r12
-            h22 += a22 * r22
-            h01 += 0.5 * (a02 * r12 + a12 * r02)
-            h02 += 0.5 * (a02 * r22 + a22 * r02)
-            h12 += 0.5 * (a12 * r22 + a22 * r12)
+            c0 = _kabsch_column(r00, r10, r20, a00, a10, a20)
+            c1 = _kabsch_column(r01, r11, r21, a01, a11, a21)
+            c2 = _kabsch_column(r02, r12, r22, a02, a12, a22)
+            w0, w1, w2, dot = c0[0] + c1[0] + c2[0], c0[1] + c1[1] + c2[1], c0[2] + c1[2] + c2[2], c0[3] + c1[3] + c2[3]
+            h00, h11, h22 = c0[4] + c1[4] + c2[4], c0[5] + c1[5] + c2[5], c0[6] + c1[6] + c2[6]
+            h01, h02, h12 = c0[7] + c1[7] + c2[7], c0[8] + c1[8] + c2[8], c0[9] + c1[9] + c2[9]
             # Newton step: solve (tr M - sym M) w = g (the Hessian of tr(R^T A) over rotations);
             # where that matrix is not positive definite (far from the optimum) take Mueller's
             # step w = g / |tr M| instead
