@@ -9,9 +9,10 @@ solve nothing deforms, so every callback holds the forces -- what 1.7 M of the 1
 callbacks of a full impact do.  Four runs per round, interleaved: neutral (no fix
 external), "fix only" (charged, callback every 10^5 steps: fix external adding the held
 forces on every step, almost no callbacks), the compiled callback, the all-Python callback
-(``Coupling.compiled_hold = False``).  A callback's cost two ways: the run's ``bem_time_s`` per
-callback (the compiled callback times itself with the time-stamp counter, the Python one
-with perf_counter; solves included: 11 Coulomb solves in 20,000 callbacks), and (us/step -
+(``Coupling.compiled_hold = False``).  A held callback's cost two ways: the run's
+``bem_held_time_s`` per held callback (``n_bem_skipped``; the compiled callback times itself with
+the time-stamp counter, the Python one with perf_counter; the 11 Coulomb solves of the 20,000
+callbacks not included), and (us/step -
 us/step of "fix only") * every from the wall times (noisy: +-0.1 us/step between runs);
 medians over the rounds; the first round (numba caches loading) is not counted.
 Ctrl-C stops with one line (exit 130).
@@ -44,8 +45,8 @@ def one(case, steps, every, folder):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         s = run_deck(ROOT / "inputs" / "restructure.lmp", v, folder, progress=False).summary
-    calls = s.get("n_bem_updates", 0) + s.get("n_bem_skipped", 0)
-    return s["us_per_step"], (1e6 * s["bem_time_s"] / calls if calls else float("nan"))
+    held = s.get("n_bem_skipped", 0)
+    return s["us_per_step"], (1e6 * s["bem_held_time_s"] / held if held else float("nan"))
 
 
 def main(argv=None):
@@ -59,7 +60,7 @@ def main(argv=None):
             p.error(f"argument --{name}: {getattr(a, name)}; allowed: integers >= 1")
     cases = ("neutral", "fix only", "compiled", "python")
     us = {c: [] for c in cases}
-    mod = {c: [] for c in cases}      # us per callback, timed inside (summary bem_time_s)
+    mod = {c: [] for c in cases}      # us per held callback, timed inside (summary bem_held_time_s)
     try:
         with tempfile.TemporaryDirectory() as tmp:
             for r in range(a.repeats + 1):
@@ -82,7 +83,7 @@ def main(argv=None):
     ncb = a.steps // a.every
     print(f"50 spheres at rest, callback every {a.every} step(s), {a.steps} steps ({ncb} callbacks), "
           f"medians of {a.repeats}:")
-    print("| case | us/step | us per callback, from the wall time | us per callback, timed inside (bem_time_s) "
+    print("| case | us/step | us per callback, from the wall time | us per held callback, timed inside (bem_held_time_s) "
           "| 1.7 M callbacks [s] (timed inside) |")
     print("|---|---|---|---|---|")
     for c in cases:
