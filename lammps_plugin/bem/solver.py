@@ -238,6 +238,18 @@ def _external_field(external_field, points):
 
 
 # ----------------------------------------------------------------------------- solver
+def _coefficient_forces(G, Bf, C, a, k0):
+    """Eq. 11 in coefficient space: the forces (k, 3) [N] on k spheres of radii ``a`` [m] with
+    density coefficients ``C`` (k, ncoef), from the local coefficients ``Bf`` (k, (L+2)^2) of
+    the others' potential on them (G: the gradient operators of :func:`_force_operators`;
+    ``k0`` the medium's kappa at each)."""
+    BT = np.ascontiguousarray(Bf.T)
+    F = np.empty((len(C), 3))
+    for c in range(3):
+        F[:, c] = -k0 * a / EPS0 * np.einsum("ki,ik->i", G[c] @ BT, C)
+    return F
+
+
 def _inexact_krylov(x, Bf, residual, operator, correction, bnorm, tol, maxiter, field_tol):
     """The solve's iteration (global and local): ``Bf`` the field of ``x`` (degree L + 1, to
     ``field_tol``), ``residual(x, Bf)`` = b - A x; while |b - A x| > tol |b| (``bnorm``), GMRES
@@ -509,15 +521,10 @@ class Solver:
         self._dx = None                          # no predictor step across a local re-solve
         if t is not None:
             self._t = (self._t[1], wall.finite_number("t", t))
-        G, _ = _force_operators(L)
         CS = np.zeros((S.size, nc))
         CS[:, 0] = self.c00[S]
         CS[:, 1:] = xS
-        BT = np.ascontiguousarray(Bf.T)
-        F = np.empty((S.size, 3))
-        k0 = np.broadcast_to(self.kappa_0, (N,))[S]
-        for c in range(3):
-            F[:, c] = -k0 * rS / EPS0 * np.einsum("ki,ik->i", G[c] @ BT, CS)
+        F = _coefficient_forces(_force_operators(L)[0], Bf, CS, rS, np.broadcast_to(self.kappa_0, (N,))[S])
         self._pc[S] = Bf[:, 0] / np.sqrt(4.0 * np.pi)
         Uint = float(0.5 * np.sum(self.charges * self._pc) / EPS0)
         return F, Uint, int(it), float(res)
@@ -681,11 +688,10 @@ class Solver:
         # Eq. 11 in coefficient space (orthonormal Y_lm, exact): eps0 E_others = -grad p,
         # p = sum B_nm (r/a)^n Y_nm, grad of degree n -> degree n - 1 (G); torque from
         # (u x grad) p, degree-preserving (Lam).  Only degrees <= L of E meet sigma.
-        F = np.empty((N, 3))
+        F = _coefficient_forces(G, Bf, C, a, k0)
         T = np.empty((N, 3))
-        BT, BTn = np.ascontiguousarray(Bf.T), np.ascontiguousarray(Bf[:, :nc].T)
+        BTn = np.ascontiguousarray(Bf[:, :nc].T)
         for c in range(3):
-            F[:, c] = -k0 * a / EPS0 * np.einsum("ki,ik->i", G[c] @ BT, C)
             T[:, c] = -k0 * a ** 2 / EPS0 * np.einsum("ki,ik->i", Lam[c] @ BTn, C)
         # the wall's reaction: minus the spheres' forces other than the applied field's (their
         # mutual forces sum to zero to the field tolerance, so this is the images' part)
