@@ -643,11 +643,14 @@ def _check_local_needs_bem(variables: dict, given, accepted: dict) -> None:
     Like the neutral check, only for what a user typed."""
     if "bem_local" not in given or not all(k in accepted for k in ("bem_local", "kappa_p", "kappa_0")):
         return
+    from .coupling import choose_mode            # the coupling's own rule for Coulomb mode
+
     def value(k):
         return _float_or_none(variables.get(k, accepted[k]))
 
-    efield = value("efield") if "efield" in accepted else 0.0
-    if value("bem_local") == 1.0 and value("kappa_p") == value("kappa_0") and not efield:
+    efield = value("efield") if "efield" in accepted else None
+    field = [0.0, 0.0, efield] if efield else None
+    if value("bem_local") == 1.0 and choose_mode(value("kappa_p"), value("kappa_0"), field) == "coulomb":
         raise DeckError(f"bem_local: 1 re-solves the BEM's surface charges, and with kappa_p = kappa_0 "
                         f"({variables.get('kappa_p', accepted['kappa_p'])}) there are none (Coulomb mode: exact "
                         "pairwise forces at every solve); allowed here: 0")
