@@ -67,6 +67,63 @@ def test_gmres_failure_is_loud():
         solve(c, [RP, RP], q, 1000.0, tol=1e-12, maxiter=2, on_fail="raise")
 
 
+@pytest.mark.parametrize("restart", [3, 60])
+def test_gmres_weights_rebuild_the_solution_from_the_vectors_it_multiplied(restart):
+    """gmres(weights=True): x = sum_k w_k v_k over the vectors handed to matvec, the residuals
+    of a restart (weight 0) included -- what lets the solve take a correction's field from its
+    matvecs' fields (solver._inexact_krylov) -- to round-off, with and without restarts."""
+    from lammps_plugin.bem.gmres import gmres
+
+    rng = np.random.default_rng(3)
+    n = 40
+    A = np.eye(n) + 0.3 * rng.standard_normal((n, n)) / np.sqrt(n)
+    b = rng.standard_normal(n)
+    seen = []
+
+    def matvec(v):
+        seen.append(v.copy())
+        return A @ v
+
+    x, it, res, w = gmres(matvec, b, tol=1e-10, restart=restart, weights=True)
+    assert res <= 1e-10 and len(w) == len(seen) >= it
+    np.testing.assert_allclose(np.array(seen).T @ w, x, rtol=0, atol=1e-12 * np.abs(x).max())
+    assert np.linalg.norm(A @ x - b) <= 1e-9 * np.linalg.norm(b)
+    with pytest.raises(ValueError, match="x0"):
+        gmres(matvec, b, x0=np.zeros(n), weights=True)
+
+
+def test_kept_matvec_fields_give_the_correction_the_evaluation_gives(agglomerate50, monkeypatch):
+    """A warm solve that takes the correction's field from its matvecs' fields (the default)
+    and one that evaluates it (KEEP_FIELDS = 0) end within the tolerance of each other: the
+    same iterations, forces to 1e-4 of the largest (the GMRES tolerance's own scale)."""
+    from lammps_plugin.bem import solver as solver_module
+
+    c, q, _, _ = agglomerate50
+    rng = np.random.default_rng(5)
+    moved = c + 1e-4 * RP * rng.standard_normal(c.shape)    # 2 GMRES iterations, both kept
+    out, calls = {}, {}
+    keep_default = solver_module.KEEP_FIELDS
+    evaluate = solver_module.Solver._local
+
+    def counted(self, *args, **kw):
+        calls[keep] += 1
+        return evaluate(self, *args, **kw)
+
+    monkeypatch.setattr(solver_module.Solver, "_local", counted)
+    for keep in (keep_default, 0):
+        monkeypatch.setattr(solver_module, "KEEP_FIELDS", keep)
+        calls[keep] = 0
+        S = Solver([RP] * 50, q, 10.0)
+        S.solve(c)
+        calls[keep] = 0
+        out[keep] = S.solve(moved)
+    a, b = out[keep_default], out[0]
+    assert a.iterations == b.iterations >= 1
+    assert calls[keep_default] == calls[0] - 1      # the correction's evaluation was left out
+    Fm = np.abs(b.forces).max()
+    assert np.abs(a.forces - b.forces).max() <= 1e-4 * Fm
+
+
 def test_per_particle_kappa_and_radii():
     c = np.array([[0, 0, 0], [2.2 * RP, 0, 0], [0, 2.5 * RP, 0]])
     q = np.array([1.0, -2.0, 0.0]) * Q0

@@ -250,15 +250,29 @@ def _coefficient_forces(G, Bf, C, a, k0):
     return F
 
 
-def _inexact_krylov(x, Bf, residual, operator, correction, bnorm, tol, maxiter, field_tol):
+KEEP_FIELDS = 4             # the matvecs' fields kept for the correction (see _inexact_krylov),
+KEEP_FIELDS_BYTES = 256e6   # at most this many and this much memory
+BNORM_TOL = 1e-3            # accuracy of the monopoles' field for |b| alone (the stopping test's scale)
+
+
+def _inexact_krylov(x, Bf, residual, field, apply, L, bnorm, tol, maxiter, field_tol):
     """The solve's iteration (global and local): ``Bf`` the field of ``x`` (degree L + 1, to
     ``field_tol``), ``residual(x, Bf)`` = b - A x; while |b - A x| > tol |b| (``bnorm``), GMRES
-    for the correction y (A y = r) with ``operator(v, t)`` = A v evaluated to relative accuracy
-    t, then x += y and Bf += ``correction(y, t)`` at the accuracy y's size needs.  Inexact
-    Krylov: with |r| = res |b| the operator needs relative accuracy only ~ 0.1 tol / res (0.05
-    and a 3e-3 cap for margin); GMRES aims at 0.7 tol (margin for the inexact matvec: the true
-    residual decides).  Returns (x, Bf, GMRES iterations, the true relative residual)."""
+    for the correction y (A y = r), then x += y and Bf += the field of y.  ``field(v, Q, t)``:
+    the field (local coefficients to degree Q) of unknowns v to relative accuracy t;
+    ``apply(v, B)`` = A v from v's field B.  Inexact Krylov: with |r| = res |b| the operator
+    needs relative accuracy only ~ 0.1 tol / res (0.05 and a 3e-3 cap for margin); GMRES aims
+    at 0.7 tol (margin for the inexact matvec: the true residual decides).  The matvecs'
+    fields are taken to degree L + 1 and kept (the first KEEP_FIELDS, within KEEP_FIELDS_BYTES;
+    none at a cold start, x = 0, where the sum would not be accurate enough): y = sum_k w_k v_k
+    over the vectors GMRES multiplied, so y's field is sum_k w_k B_k, without evaluating it
+    again, when that sum's error bound sum_k |w_k| t_k (t_k: the accuracy v_k's fields had) is
+    within what the evaluation of y would be allowed, t_y |y| (t_y = field_tol |x| / |y|
+    capped at 3e-3), or within half the allowance of x's own field, field_tol |x| / 2 (so
+    Bf's error stays <= 1.5 field_tol |x|); else y's field is evaluated at t_y.  Returns (x, Bf,
+    GMRES iterations, the true relative residual)."""
     it = 0
+    keep = min(KEEP_FIELDS, int(KEEP_FIELDS_BYTES // (8 * Bf.shape[0] * (L + 2) ** 2))) if np.any(x) else 0
     while True:
         r = residual(x, Bf)
         rn = np.linalg.norm(r)
@@ -266,14 +280,29 @@ def _inexact_krylov(x, Bf, residual, operator, correction, bnorm, tol, maxiter, 
         if res <= tol or it >= maxiter:
             return x, Bf, it, res
         tol_mv = min(3e-3, max(field_tol, 0.05 * tol / res))
-        y, k, _ = gmres(lambda v: operator(v, tol_mv), r.ravel(), tol=0.7 * tol * bnorm / rn,
-                        maxiter=maxiter - it, final_residual=False)
+        kept = []
+
+        def matvec(v):
+            full = len(kept) < keep
+            B = field(v, L + 1 if full else L, tol_mv)
+            if full:
+                kept.append(B)
+            return apply(v, B)
+
+        y, k, _, w = gmres(matvec, r.ravel(), tol=0.7 * tol * bnorm / rn, maxiter=maxiter - it,
+                           final_residual=False, weights=True)
         it += k
         y = y.reshape(x.shape)
         x = x + y
         yn = np.linalg.norm(y)
-        tol_y = min(3e-3, max(field_tol, field_tol * np.linalg.norm(x) / yn)) if yn > 0 else field_tol
-        Bf = Bf + correction(y, tol_y)
+        xn = np.linalg.norm(x)
+        tol_y = min(3e-3, max(field_tol, field_tol * xn / yn)) if yn > 0 else field_tol
+        if len(w) <= len(kept) and tol_mv * np.abs(w).sum() <= max(tol_y * yn, 0.5 * field_tol * xn):
+            for wk, B in zip(w, kept):
+                if wk != 0.0:
+                    Bf = Bf + wk * B
+        else:
+            Bf = Bf + field(y, L + 1, tol_y)
 
 
 class Solver:
@@ -494,7 +523,7 @@ class Solver:
             # every rank computes the rows S itself, by the treecode (whose targets are the
             # spheres; the FMM's are cells too)
             Bf = self._local(centers, C, L + 1, field_tol, tree, rows=S)[S]
-            Bmono = self._local_monopoles(centers, L + 1, field_tol, tree, rows=S)[S]
+            Bmono = self._local_monopoles(centers, L, BNORM_TOL, tree, rows=S)[S]     # for |b_S| only
             cS, rS = np.ascontiguousarray(centers[S]), np.ascontiguousarray(self.radii[S])
             tables = translate.sparse_tables(L)
             kern = translate.m2l_local if self._parallel else translate.m2l_local_serial
@@ -513,8 +542,8 @@ class Solver:
             bnorm = np.linalg.norm(-scale * en_coeffs(Bmono))
             xS, Bf, it, res = _inexact_krylov(
                 x[S].copy(), Bf, lambda xS, Bf: -xS - scale * en_coeffs(Bf),
-                lambda v, t: v + (scale * en_coeffs(among(v, L, t))).ravel(),
-                lambda y, t: among(y, L + 1, t), bnorm, self.tol, self.maxiter, field_tol)
+                among, lambda v, B: v + (scale * en_coeffs(B)).ravel(), L, bnorm, self.tol, self.maxiter,
+                field_tol)
         self._check_converged(res, it, f" (local re-solve of {S.size} spheres)")
         x[S] = xS
         self._x = x
@@ -640,10 +669,13 @@ class Solver:
             # current densities -- the residual, the forces and the energy.  At a cold start
             # those of the fixed monopoles; then updated by superposition with each GMRES
             # correction y, evaluated to the accuracy its size needs (|y| << |x| when warm).
-            Bmono = self._local_monopoles(centers, L + 1, field_tol, tree)
-            # ||b||, b = -D^-1 dk Pi[(e(monopoles) + e_ext) . n]
+            # ||b||, b = -D^-1 dk Pi[(e(monopoles) + e_ext) . n]: a scale only (of the stopping
+            # test), from the monopoles' field to degree L at BNORM_TOL when warm; at a cold start
+            # that field is the first Bf (degree L + 1, field_tol)
+            cold = self._x is None
+            Bmono = self._local_monopoles(centers, L + 1 if cold else L, field_tol if cold else BNORM_TOL, tree)
             bnorm = np.linalg.norm(-scale * (en_coeffs(Bmono) + en_ext))
-            if self._x is None:
+            if cold:
                 x = np.zeros((N, nc - 1))
                 x_start = None
                 Bf = Bmono
@@ -656,8 +688,8 @@ class Solver:
 
             x, Bf, it, res = _inexact_krylov(
                 x, Bf, lambda x, Bf: -x - scale * (en_coeffs(Bf) + en_ext),             # b - A x
-                lambda v, t: v + (scale * en_coeffs(local(coeffs(v, False), L, t))).ravel(),
-                lambda y, t: local(coeffs(y, False), L + 1, t), bnorm, self.tol, self.maxiter, field_tol)
+                lambda v, Q, t: local(coeffs(v, False), Q, t),
+                lambda v, B: v + (scale * en_coeffs(B)).ravel(), L, bnorm, self.tol, self.maxiter, field_tol)
             self._check_converged(res, it)
         else:
             x, it, res = np.zeros((N, nc - 1)), 0, 0.0
