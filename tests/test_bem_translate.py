@@ -249,3 +249,32 @@ def test_written_out_rotations_are_the_csr_products_and_up_to_date():
         translate._rot_j(a, t, lmax, Jp, Jc, Jv)
         translate._srot(b, t, lmax, Jp, Jc, Jv)
         assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("n", [2, 7, 13])
+def test_lanes_kernel_is_the_pair_by_pair_sum_to_the_tolerance(n):
+    """The four-pairs-at-a-time direct sum (:mod:`lammps_plugin.bem.lanes`) against the
+    pair-by-pair kernel of :mod:`.translate`: at a tight tolerance (1e-13: both run every pair
+    to its full degrees, the same series) to round-off, at 1e-7 within the truncation
+    tolerance (a lane taken beyond its own degrees adds terms below it), with spare lanes
+    (n - 1 sources not a multiple of four), radii 0.7-1.0 and gaps down to 0.06 radii; serial
+    and parallel builds the same bits."""
+    from lammps_plugin.bem import lanes
+
+    rng = np.random.default_rng(n)
+    c = random_agglomerate(n, 1.0, 0.06, seed=n)
+    r = rng.uniform(0.7, 1.0, n)
+    C = rng.standard_normal((n, (L + 1) ** 2))
+    tabs = translate.sparse_tables(L)
+    for Q in (L, L + 1):
+        for tol, rtol in ((1e-13, 1e-12), (1e-7, 1e-6)):
+            ref = np.empty((n, (Q + 1) ** 2))
+            got = np.empty_like(ref)
+            par = np.empty_like(ref)
+            targets = np.arange(n)
+            translate.m2l_local_serial(c, r, C, L, Q, L, np.log(tol), *tabs, ref, targets)
+            lanes.m2l_local_lanes_serial(c, r, C, L, Q, np.log(tol), tabs[-1], got, targets)
+            lanes.m2l_local_lanes(c, r, C, L, Q, np.log(tol), tabs[-1], par, targets)
+            scale = np.abs(ref).max()
+            assert np.abs(got - ref).max() <= rtol * scale, (Q, tol)
+            np.testing.assert_array_equal(par, got)

@@ -46,7 +46,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import fmm, spheretree, translate, wall
+from . import fmm, lanes, spheretree, translate, wall
 from .partition import RowPartition
 from .gmres import gmres
 from .mesh import degree_from_n_patches, sphere_grid
@@ -525,8 +525,6 @@ class Solver:
             Bf = self._local(centers, C, L + 1, field_tol, tree, rows=S)[S]
             Bmono = self._local_monopoles(centers, L, BNORM_TOL, tree, rows=S)[S]     # for |b_S| only
             cS, rS = np.ascontiguousarray(centers[S]), np.ascontiguousarray(self.radii[S])
-            tables = translate.sparse_tables(L)
-            kern = translate.m2l_local if self._parallel else translate.m2l_local_serial
             rows = np.arange(S.size, dtype=np.int64)
 
             def en_coeffs(B):
@@ -536,7 +534,7 @@ class Solver:
                 CS = np.zeros((S.size, nc))
                 CS[:, 1:] = v.reshape(S.size, nc - 1)
                 B = np.empty((S.size, (Q + 1) ** 2))
-                kern(cS, rS, CS, L, Q, L, float(np.log(tol_f)), *tables, B, rows)
+                self._direct(cS, rS, CS, Q, tol_f, B, rows)
                 return B
 
             bnorm = np.linalg.norm(-scale * en_coeffs(Bmono))
@@ -590,10 +588,21 @@ class Solver:
         if tree is not None:
             return fmm.m2l_local_fmm(sc, sr, C, self.L, Q, tol_f, tree,
                                      self._fmm_lists(tree, tol_f), B, part=self.part, n_targets=N)
-        kern = translate.m2l_local if self._parallel else translate.m2l_local_serial
-        kern(sc, sr, C, self.L, Q, self.L,
-             float(np.log(tol_f)), *translate.sparse_tables(self.L), B, mine)
+        self._direct(sc, sr, C, Q, tol_f, B, mine)
         return gather(B[:N])
+
+    def _direct(self, sc, sr, C, Q, tol_f, B, targets):
+        """B[targets] = the local coefficients (degree Q) on each target of every other source's
+        series C, pair by pair (:mod:`.lanes`, four pairs at a time, where its written-out
+        rotations reach Q; else :func:`.translate.m2l_local`)."""
+        log_tol = float(np.log(tol_f))
+        tables = translate.sparse_tables(self.L)
+        if lanes.usable(Q):
+            kern = lanes.m2l_local_lanes if self._parallel else lanes.m2l_local_lanes_serial
+            kern(sc, sr, C, self.L, Q, log_tol, tables[-1], B, targets)
+        else:
+            kern = translate.m2l_local if self._parallel else translate.m2l_local_serial
+            kern(sc, sr, C, self.L, Q, self.L, log_tol, *tables, B, targets)
 
     def _far(self):
         """The far-field path this solver takes from tree_min on: "fmm" or "tree"."""
