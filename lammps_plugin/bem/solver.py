@@ -41,7 +41,7 @@ docs/accuracy_report.md ("Retired far-field paths").
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -138,12 +138,8 @@ class BEMResult:
     """
 
     forces: np.ndarray
-    torques: np.ndarray
     energy: float
     interaction_energy: float
-    sigma_b: np.ndarray
-    sigma: np.ndarray
-    patch_centers: np.ndarray
     patch_areas: np.ndarray
     normals: np.ndarray
     coefficients: np.ndarray
@@ -151,6 +147,17 @@ class BEMResult:
     residual: float
     L: int
     wall_force: np.ndarray = None
+    #: torques, sigma, sigma_b, patch_centers: computed when first read (a coupled run reads
+    #: only the forces and the energy; these cost ~10 % of a warm 50-sphere solve)
+    _lazy: dict = field(default_factory=dict, repr=False)
+
+    def __getattr__(self, name):
+        lazy = self.__dict__.get("_lazy", {})
+        if name in lazy:
+            value = lazy.pop(name)()
+            setattr(self, name, value)
+            return value
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     @property
     def net_charge(self) -> np.ndarray:
@@ -723,36 +730,47 @@ class Solver:
         N, n = self.N, g.n
         G, Lam = _force_operators(self.L)
         nc = g.ncoef
-        S = C @ g.Y.T
         a = self.radii
         k0 = self.kappa_0
         # Eq. 11 in coefficient space (orthonormal Y_lm, exact): eps0 E_others = -grad p,
         # p = sum B_nm (r/a)^n Y_nm, grad of degree n -> degree n - 1 (G); torque from
         # (u x grad) p, degree-preserving (Lam).  Only degrees <= L of E meet sigma.
         F = _coefficient_forces(G, Bf, C, a, k0)
-        T = np.empty((N, 3))
-        BTn = np.ascontiguousarray(Bf[:, :nc].T)
-        for c in range(3):
-            T[:, c] = -k0 * a ** 2 / EPS0 * np.einsum("ki,ik->i", Lam[c] @ BTn, C)
+
+        def sigma():
+            return C @ g.Y.T
+
+        def torques():
+            T = np.empty((N, 3))
+            BTn = np.ascontiguousarray(Bf[:, :nc].T)
+            for c in range(3):
+                T[:, c] = -k0 * a ** 2 / EPS0 * np.einsum("ki,ik->i", Lam[c] @ BTn, C)
+            return T
+
         # the wall's reaction: minus the spheres' forces other than the applied field's (their
         # mutual forces sum to zero to the field tolerance, so this is the images' part)
         wall_force = -F.sum(axis=0) if self.beta != 0.0 else np.zeros(3)
+        lazy = {"sigma": sigma, "torques": torques}
         if eext is not None:
+            S = sigma()
             Fx, Tx = forces_and_torques(S * self.wphys, eext.reshape(N, n, 3), g.nodes, a, k0)
             F = F + Fx
-            T = T + Tx
+            T = torques() + Tx
+            lazy = {"sigma": lambda: S, "torques": lambda: T}
         U_self = self.charges ** 2 / (8.0 * np.pi * EPS0 * k0 * self.radii)
         pc = Bf[:, 0] / np.sqrt(4.0 * np.pi)            # eps0 psi_others (and images) at the centres
         self._pc = pc.copy()                             # (what a local re-solve keeps of the others)
         Uint = float(0.5 * np.sum(self.charges * pc) / EPS0) if (N > 1 or self.beta != 0.0) else 0.0
         U = float(np.sum(U_self) + Uint)
         sigma_f = self.charges / (4.0 * np.pi * self.radii ** 2)
-        return BEMResult(
-            forces=F, torques=T, energy=U, interaction_energy=Uint,
-            sigma_b=S - sigma_f[:, None], sigma=S,
-            patch_centers=X.reshape(N, n, 3), patch_areas=self.wphys.copy(),
+        result = BEMResult(
+            forces=F, energy=U, interaction_energy=Uint, patch_areas=self.wphys.copy(),
             normals=np.asarray(g.nodes), coefficients=C, iterations=int(it),
             residual=float(res), L=self.L, wall_force=wall_force)
+        lazy["sigma_b"] = lambda: result.sigma - sigma_f[:, None]
+        lazy["patch_centers"] = lambda: X.reshape(N, n, 3)
+        result._lazy = lazy
+        return result
 
 
 def solve(centers, radii, charges, kappa_p, kappa_0=1.0, *, n_patches=392, tol=1e-4,
