@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit, prange
 
 from .rotations90 import LANES, LMAX_UNROLLED, rot_j_lanes, rot_jt_lanes
-from .translate import _others, exterior_coefficients, interleaved
+from .translate import _m2l_target, _others, exterior_coefficients, interleaved
 
 W = LANES
 
@@ -85,8 +85,8 @@ def _degrees(i, xi, ai, src_c, src_r, idx, nidx, L, Q, log_tol, p_out, q_out):
 @njit(fastmath=True, cache=True)
 def m2l_target_lanes(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, log_tol, T, out):
     """out[i] = local coefficients (degree <= Q, scale ai) at the target centre xi of the
-    spheres idx[:nidx]' exterior series A (degree <= L), as :func:`.translate._m2l_target`
-    with pcap = L, every source a sphere; Q <= LMAX_UNROLLED."""
+    sources idx[:nidx]' exterior series A (degree <= L; spheres or cells, radius src_r), as
+    :func:`.translate._m2l_target` with pcap = L; Q <= LMAX_UNROLLED."""
     ncQ = (Q + 1) * (Q + 1)
     va = np.empty(ncQ * W)
     vb = np.empty(ncQ * W)
@@ -200,6 +200,19 @@ def m2l_target_lanes(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, log_tol, T, ou
             acc[kk] += s
     for kk in range(ncQ):
         out[i, kk] = acc[kk]
+
+
+@njit(fastmath=True, cache=True)
+def m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, pcap, nsph, log_tol, Jp, Jc, Jv, Tp, Tc, Tv,
+               T, out):
+    """:func:`.translate._m2l_target`'s sum (same arguments), four sources at a time where
+    every source's degree cap is L and the rotations are written out to Q; else pair by pair.
+    The treecode's and the FMM's near fields and cell-to-cell translations go through here."""
+    if pcap == L and Q <= LMAX_UNROLLED:
+        m2l_target_lanes(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, log_tol, T, out)
+    else:
+        _m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, pcap, nsph, log_tol, Jp, Jc, Jv, Tp, Tc, Tv,
+                    T, out)
 
 
 @njit(parallel=True, fastmath=True, cache=True)

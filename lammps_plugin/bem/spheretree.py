@@ -30,7 +30,7 @@ from math import comb
 import numpy as np
 from numba import njit, prange
 
-from . import translate
+from . import lanes, translate
 from .translate import axis_frame, from_axis, to_axis
 
 #: spheres per leaf cell
@@ -222,8 +222,8 @@ def m2l_local_tree(centers, radii, C, L, Q, log_tol, theta, z, R, perm, first, c
         stack = np.empty(8 * ncell + 8, np.int64)
         n = _sources(i, centers[i], radii[i], N, z, R, perm, first, count, child0, nchild, theta,
                      idx, stack)
-        translate._m2l_target(i, centers[i], radii[i], sc, sr, S, idx, n, L, Q, L, N, log_tol,
-                              Jp, Jc, Jv, Tp, Tc, Tv, T, out)
+        lanes.m2l_target(i, centers[i], radii[i], sc, sr, S, idx, n, L, Q, L, N, log_tol,
+                         Jp, Jc, Jv, Tp, Tc, Tv, T, out)
 
 
 def acceptance(L: int, tol: float) -> float:
