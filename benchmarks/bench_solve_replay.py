@@ -186,6 +186,9 @@ def main(argv=None) -> int:
             init, calls = load(a.calls)
         except ValueError as e:
             p.error(str(e))
+        n_solves = sum(k == "solve" for k, _, _ in calls)
+        if a.skip >= n_solves:
+            p.error(f"--skip {a.skip}: the recording has only {n_solves} solves")
         from lammps_plugin.bem import solver as this
 
         modules, names = [this], ["this tree"]
@@ -193,7 +196,10 @@ def main(argv=None) -> int:
             if a.against is not None:
                 from revision import import_revision
 
-                modules += list(import_revision(a.against, Path(tmp), "bem.solver"))
+                try:
+                    modules += list(import_revision(a.against, Path(tmp), "bem.solver"))
+                except ValueError as e:
+                    p.error(str(e))
                 names.append(a.against)
             solvers = [make_solver(m, init) for m in modules]
 
@@ -202,8 +208,6 @@ def main(argv=None) -> int:
                                    init["kappa_0"], n_patches=init["n_patches"], tol=REF_TOL).solve(centers).forces
 
             sec, its, dmax, emax, n = replay(solvers, calls, a.skip, reference, a.check_every)
-    if n == 0:
-        p.error(f"--skip {a.skip}: the recording has only {sum(k == 'solve' for k, _, _ in calls)} solves")
     print(f"{n} solves timed (of {n + a.skip}), {len(init['radii'])} spheres, kappa_p = {init['kappa_p']}, "
           f"{init['n_patches']} patches, one thread")
     print(f"{'version':>12} | {'ms/solve':>9} | {'GMRES it./solve':>15} | {'max |dF|/max |F|':>16} | "
