@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit, prange
 
 from .rotations90 import LANES, LMAX_UNROLLED, rot_j_lanes, rot_jt_lanes
-from .translate import _m2l_target, _others, exterior_coefficients, interleaved
+from .translate import _m2l_target, _others, exterior_coefficients, interleaved, pair_degrees
 
 W = LANES
 
@@ -61,23 +61,11 @@ def _degrees(i, xi, ai, src_c, src_r, idx, nidx, L, Q, log_tol, p_out, q_out):
     :func:`.translate._m2l_target` (source degree <= L, target <= Q)."""
     for t_ in range(nidx):
         j = idx[t_]
-        aj = src_r[j]
         d0 = xi[0] - src_c[j, 0]
         d1 = xi[1] - src_c[j, 1]
         d2 = xi[2] - src_c[j, 2]
         D = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        p = L
-        rp = aj / (D - ai)
-        if rp < 1.0:
-            need = int(np.ceil(log_tol / np.log(rp))) - 1
-            if need < p:
-                p = max(need, 1)
-        q = Q
-        rq = ai / (D - aj)
-        if rq < 1.0:
-            need = int(np.ceil(log_tol / np.log(rq))) - 2 + (Q - L)
-            if need < q:
-                q = max(need, 1)
+        p, q = pair_degrees(ai, src_r[j], D, L, Q, L, log_tol)
         p_out[t_] = p
         q_out[t_] = q
 

@@ -261,6 +261,26 @@ def _rot_jt(v, tmp, lmax, Tp, Tc, Tv):
         _srot(v, tmp, lmax, Tp, Tc, Tv)
 
 
+@njit(fastmath=True, inline="always")
+def pair_degrees(ai, aj, D, L, Q, cap, log_tol):
+    """(p, q): the source degree (<= min(L, cap)) and the target degree (<= Q) of a pair of
+    radii ai (target), aj (source) whose centres are D apart, from the convergence ratios
+    aj/(D - ai) and ai/(D - aj) and the truncation tolerance exp(log_tol)."""
+    p = min(L, cap)
+    rp = aj / (D - ai)
+    if rp < 1.0:
+        need = int(np.ceil(log_tol / np.log(rp))) - 1
+        if need < p:
+            p = max(need, 0 if cap == 0 else 1)
+    q = Q
+    rq = ai / (D - aj)
+    if rq < 1.0:
+        need = int(np.ceil(log_tol / np.log(rq))) - 2 + (Q - L)
+        if need < q:
+            q = max(need, 1)
+    return p, q
+
+
 @njit(fastmath=True, cache=True)
 def _m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, pcap, nsph, log_tol, Jp, Jc, Jv, Tp,
                 Tc, Tv, T, out):
@@ -287,19 +307,7 @@ def _m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, pcap, nsph, log_tol
         d2 = xi[2] - src_c[j, 2]
         rho2 = d0 * d0 + d1 * d1
         D = np.sqrt(rho2 + d2 * d2)
-        cap = pcap if j < nsph else L
-        p = min(L, cap)
-        rp = aj / (D - ai)
-        if rp < 1.0:
-            need = int(np.ceil(log_tol / np.log(rp))) - 1
-            if need < p:
-                p = max(need, 0 if cap == 0 else 1)
-        q = Q
-        rq = ai / (D - aj)
-        if rq < 1.0:
-            need = int(np.ceil(log_tol / np.log(rq))) - 2 + (Q - L)
-            if need < q:
-                q = max(need, 1)
+        p, q = pair_degrees(ai, aj, D, L, Q, pcap if j < nsph else L, log_tol)
         mx = max(p, q)
         # angles: dhat = (sin b cos a, sin b sin a, cos b)
         rho = np.sqrt(rho2)
