@@ -148,7 +148,7 @@ class BEMResult:
     L: int
     wall_force: np.ndarray = None
     #: torques, sigma, sigma_b, patch_centers: computed when first read (a coupled run reads
-    #: only the forces and the energy; these cost ~10 % of a warm 50-sphere solve)
+    #: only the forces and the energy; these cost ~5 % of a warm 50-sphere solve)
     _lazy: dict = field(default_factory=dict, repr=False)
 
     def __getattr__(self, name):
@@ -257,7 +257,7 @@ def _coefficient_forces(G, Bf, C, a, k0):
     return F
 
 
-KEEP_FIELDS = 4             # the matvecs' fields kept for the correction (see _inexact_krylov),
+KEEP_FIELDS = 4             # the matvecs' fields kept for the correction (see _inexact_krylov):
 KEEP_FIELDS_BYTES = 256e6   # at most this many and this much memory
 BNORM_TOL = 1e-3            # accuracy of the monopoles' field for |b| alone (the stopping test's scale)
 
