@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Cost of a held-force callback over a whole run: the compiled kernel on frames of a real run.
 
-    python3 benchmarks/bench_held_frames.py RUN_FOLDER [--against REV] [--frames 40] [--repeats 7]
+    python3 benchmarks/bench_held_frames.py RUN_FOLDER [--against REV] [--frames 40] [--repeats 7] [--debt F]
 
 What 1.7 M held callbacks of a full impact cost depends on what the run looks like at each of
 them: one agglomerate, fragments flying apart, fragments resting on the wall.  This takes
@@ -15,7 +15,9 @@ range between two solves of such a run.  The kernel timed is the compiled callba
 forces), in a numba loop, median of ``--repeats`` rounds of ~20 ms.  ``--against REV`` (a git
 revision of this repository) times REV's kernel on the same states, the two interleaved round
 by round in this process (REV's package extracted by ``git archive`` and imported under another
-name), and counts the states where the two decide differently (hold or re-solve).
+name), and counts the states where the two decide differently (hold or re-solve).  ``--debt F``
+(0 <= F < 1) gives every sphere a held motion a_i drawn uniformly from [0, F eps) (seeded), as
+local re-solves (``bem_local 1``) leave them: each pair then holds only below eps - max(a_i, a_j).
 
 The mean over the frames is the run-average cost of a held callback, inside the callback (as
 the callback's own time-stamp counter measures it: no LAMMPS overhead), one thread; times the
@@ -46,16 +48,16 @@ def import_coupling(rev: str, where: Path):
 
 
 def kernel(coupling, update_rule):
-    """(make_args(x, x_last, radii, rp, eps, forces) -> args, loop(k, *args) -> m) for one version
+    """(make_args(x, x_last, radii, rp, eps, forces, debt=None) -> args, loop(k, *args) -> m) for one version
     of the held kernel; versions before the grouped fragments take no members/first."""
     from numba import njit
 
     gh = coupling.gather_and_hold
     grouped = "members" in inspect.signature(gh.py_func).parameters
 
-    def make_args(x, x_last, radii, rp, eps, forces):
+    def make_args(x, x_last, radii, rp, eps, forces, debt=None):
         n = len(x)
-        st = update_rule.HoldState(x_last, forces, radii, rp, eps)
+        st = update_rule.HoldState(x_last, forces, radii, rp, eps, debt=debt)
         ids = np.arange(1, n + 1, dtype=np.int64)
         common = (x, ids.copy(), np.arange(n, dtype=np.int64), ids, np.empty((n, 3)), st.pos_last,
                   st.forces_last, st.pi, st.pj, st.inv_d2, st.gfar, st.labels)
@@ -118,7 +120,7 @@ def timed(loop, args, k):
     return (time.perf_counter() - t) / k
 
 
-def table(run_dir, frames, repeats, against, seed):
+def table(run_dir, frames, repeats, against, seed, debt_frac=0.0):
     from lammps_plugin import coupling, update_rule
     from lammps_plugin.postprocess.runfolder import load_summary
 
@@ -131,12 +133,13 @@ def table(run_dir, frames, repeats, against, seed):
     t_new, t_old, differ = [], [], 0
     for k, t, x_last, x, radii, rp, eps in states(run_dir, frames, seed):
         forces = rng.standard_normal(x.shape)
-        a_new, st = new[0](x, x_last, radii, rp, eps, forces)
+        debt = rng.uniform(0.0, debt_frac * eps, len(x)) if debt_frac > 0 else None
+        a_new, st = new[0](x, x_last, radii, rp, eps, forces, debt)
         r = coupling.gather_and_hold(*a_new)
         held, status = r[4] < eps and r[3] >= 0.0, r[5]
         versions = [(new[1], a_new)]
         if old:
-            a_old, _ = old[0](x, x_last, radii, rp, eps, forces)
+            a_old, _ = old[0](x, x_last, radii, rp, eps, forces, debt)
             r_old = against[0].gather_and_hold(*a_old)
             differ += (r_old[4] < eps and r_old[3] >= 0.0) != held
             versions.append((old[1], a_old))
@@ -173,10 +176,13 @@ def main(argv=None):
     p.add_argument("--frames", type=int, default=40)
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--debt", type=float, default=0.0, metavar="F")
     a = p.parse_args(argv)
     for name in ("frames", "repeats"):
         if getattr(a, name) < 1:
             p.error(f"argument --{name}: {getattr(a, name)}; allowed: integers >= 1")
+    if not 0.0 <= a.debt < 1.0:
+        p.error(f"argument --debt: {a.debt}; allowed: 0 <= F < 1")
     if not Path(a.run).is_dir():
         p.error(f"RUN_FOLDER {a.run!r}: no such folder; allowed: a run folder (driver/run.py --out)")
     from lammps_plugin.postprocess.runfolder import AnalysisError
@@ -189,7 +195,7 @@ def main(argv=None):
             next(iter(states(Path(a.run), 1, a.seed)))         # the folder's faults before any timing
         except (ValueError, AnalysisError) as exc:
             p.error(str(exc))
-        return interruptible(lambda: table(Path(a.run), a.frames, a.repeats, against, a.seed))
+        return interruptible(lambda: table(Path(a.run), a.frames, a.repeats, against, a.seed, a.debt))
 
 
 if __name__ == "__main__":

@@ -284,7 +284,7 @@ def gather(x, tag, order, ids, pos):
     """pos[k] = x[order[k]] (positions by atom id); False if tag[order[k]] != ids[k] for some k
     (LAMMPS reordered its atoms: the caller rebuilds ``order``)."""
     for k in range(ids.shape[0]):
-        o = order[k]
+        o = update_rule._u(order[k])
         if tag[o] != ids[k]:
             return False
         pos[k, 0] = x[o, 0]

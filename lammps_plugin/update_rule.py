@@ -23,15 +23,17 @@ motion between fragments always count.
 
 Cost per callback, linear in N (:class:`HoldState`, :func:`hold_near`): m is computed
 exactly for the *near* pairs (surface gap < LINK_GAP r_p at the last solve, the pairs
-that also define the fragments) and bounded for all others.  With w_i = x_i - R_c x_i^last
-and d_i = x_i - x_i^last, a far pair in one fragment has |r_ij - R_c r_ij^last| =
-|w_i - w_j| <= 2 max_(k in c) |w_k - mean_c w| over a denominator >= (LINK_GAP + 1) r_p,
-and a pair across fragments c, c' has |d_i - d_j| <= |mean_c d - mean_c' d| + max_c |d_k -
-mean_c d| + max_c' |...| over a denominator >= g_cc' + r_p, g_cc' a lower bound of their
-gap at the last solve (>= LINK_GAP r_p; from the fragments' centroids and extents when
-they are far apart).  The bounds are taken fragment by fragment and pair of fragments by
-pair of fragments: where one is below EPS its pairs cannot reach EPS; where it is not, that
-fragment's (or those two fragments') far pairs are measured one by one, without storing
+that also define the fragments) and bounded for all others.  With w_i = x_i - R_c x_i^last,
+e_i = w_i - mean_c w and d_i = x_i - x_i^last, a far pair in one fragment has
+|r_ij - R_c r_ij^last| = |w_i - w_j| <= |e_i| + |e_j| over a denominator >= (LINK_GAP + 1) r_p,
+and a pair across fragments c, c' has |d_i - d_j| <= |mean_c d - mean_c' d| + |d_i - mean_c d|
++ |d_j - mean_c' d| over a denominator >= g_cc' + r_p, g_cc' a lower bound of their gap at the
+last solve (>= LINK_GAP r_p; from the fragments' centroids and extents when they are far
+apart).  The bounds are taken fragment by fragment and pair of fragments by pair of
+fragments, first with each fragment's two largest |e| (its largest |d - mean d|): where that
+is below EPS its pairs cannot reach EPS; where it is not, only the pairs whose two spheres
+can both reach it are measured one by one (a sphere with |e_i| + max |e| below the bound
+cannot be in a pair over it), without storing
 anything per pair.  So the decision is the all-pairs one (m < EPS exactly when every pair's
 m is), and while m < EPS no far pair can have come into contact (EPS <= 0.1 < LINK_GAP /
 (LINK_GAP + 1)): the closest gap is searched over the near pairs only, and over every pair
@@ -68,6 +70,14 @@ LINK_GAP = 0.5
 #: length of HoldState.params: (eps, r_p [m], LINK_GAP r_p [m], wall z_w [m] or -inf, 1.0 if a field,
 #: the largest motion a sphere was held through, max_i a_i (local re-solves; 0 otherwise))
 NPARAMS = 6
+
+
+@njit(cache=True, inline="always")
+def _u(i):
+    """An index as uint64: numba indexes with it without the negative-index fix-up (a compare
+    and a select per access); for indices read from arrays (members, order, pairs), which
+    are >= 0 by construction.  Only for indexing: uint64 with int64 arithmetic gives floats."""
+    return np.uint64(i)
 
 
 def near_pairs(pos: np.ndarray, radii: np.ndarray, gap_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -164,7 +174,7 @@ def fit_rotations(pos, pos_last, labels, R):
     rotation that turns the axis (for a dimer, two spheres, given in closed form:
     :func:`_dimer_rotation`).  R of a single sphere (A = 0) is the identity."""
     members, first = group_by_label(labels, R.shape[0])
-    fit_grouped(pos, pos_last, members, first, R)
+    fit_grouped(pos, pos_last, members, first, R, np.empty((R.shape[0], 6)))
 
 
 @njit(cache=True, inline="always")
@@ -175,7 +185,7 @@ def _kabsch_column(r0, r1, r2, a0, a1, a2):
             a0 * r0, a1 * r1, a2 * r2, 0.5 * (a0 * r1 + a1 * r0), 0.5 * (a0 * r2 + a2 * r0), 0.5 * (a1 * r2 + a2 * r1))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _dimer_rotation(pos, pos_last, i, j, Rc):
     """A dimer's rotation in closed form, into Rc (3, 3): the smallest rotation that turns its
     axis u (at the last solve) onto its axis v now, R = 1 + K + K^2 / (1 + u.v), K = [u x v]x --
@@ -202,9 +212,10 @@ def _dimer_rotation(pos, pos_last, i, j, Rc):
 
 
 @njit(cache=True)
-def fit_grouped(pos, pos_last, members, first, R):
+def fit_grouped(pos, pos_last, members, first, R, means):
     """:func:`fit_rotations` with the fragments given as (members, first) of
-    :func:`group_by_label` (what the callback keeps from the solve)."""
+    :func:`group_by_label` (what the callback keeps from the solve); also writes each
+    fragment's centroid at the last solve and now into means (ncomp, 6) [m]."""
     ncomp = R.shape[0]
     for c in range(ncomp):
         for a in range(3):
@@ -212,28 +223,30 @@ def fit_grouped(pos, pos_last, members, first, R):
                 R[c, a, b] = 1.0 if a == b else 0.0
         lo, hi = first[c], first[c + 1]
         cnt = float(hi - lo)
-        if cnt < 2.0:
-            continue
-        if hi - lo == 2 and _dimer_rotation(pos, pos_last, members[lo], members[lo + 1], R[c]):
-            continue
         m00 = m01 = m02 = m10 = m11 = m12 = 0.0
         for t in range(lo, hi):
-            i = members[t]
+            i = _u(members[_u(t)])
             m00 += pos_last[i, 0]
             m01 += pos_last[i, 1]
             m02 += pos_last[i, 2]
             m10 += pos[i, 0]
             m11 += pos[i, 1]
             m12 += pos[i, 2]
-        m00 /= cnt
-        m01 /= cnt
-        m02 /= cnt
-        m10 /= cnt
-        m11 /= cnt
-        m12 /= cnt
+        if cnt > 1.0:
+            m00 /= cnt
+            m01 /= cnt
+            m02 /= cnt
+            m10 /= cnt
+            m11 /= cnt
+            m12 /= cnt
+        means[c, 0], means[c, 1], means[c, 2], means[c, 3], means[c, 4], means[c, 5] = m00, m01, m02, m10, m11, m12
+        if cnt < 2.0:
+            continue
+        if hi - lo == 2 and _dimer_rotation(pos, pos_last, members[lo], members[lo + 1], R[c]):
+            continue
         s2 = a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
         for t in range(lo, hi):
-            i = members[t]
+            i = _u(members[_u(t)])
             p0, p1, p2 = pos[i, 0] - m10, pos[i, 1] - m11, pos[i, 2] - m12
             l0, l1, l2 = pos_last[i, 0] - m00, pos_last[i, 1] - m01, pos_last[i, 2] - m02
             s2 += l0 ** 2
@@ -473,6 +486,29 @@ def write_held(forces_last, labels, R, order, f_out):
                            + R[c, a, 2] * forces_last[i, 2])
 
 
+@njit(cache=True)
+def write_held_grouped(forces_last, members, first, R, order, f_out):
+    """:func:`write_held` with the fragments as (members, first) of :func:`group_by_label`: each
+    fragment's R_c in registers, a single sphere's force copied (its R is the identity)."""
+    for c in range(R.shape[0]):
+        lo, hi = first[c], first[c + 1]
+        if hi - lo == 1:
+            i = _u(members[_u(lo)])
+            o = _u(order[i])
+            f_out[o, 0], f_out[o, 1], f_out[o, 2] = forces_last[i, 0], forces_last[i, 1], forces_last[i, 2]
+            continue
+        r00, r01, r02 = R[c, 0, 0], R[c, 0, 1], R[c, 0, 2]
+        r10, r11, r12 = R[c, 1, 0], R[c, 1, 1], R[c, 1, 2]
+        r20, r21, r22 = R[c, 2, 0], R[c, 2, 1], R[c, 2, 2]
+        for t in range(lo, hi):
+            i = _u(members[_u(t)])
+            o = _u(order[i])
+            f0, f1, f2 = forces_last[i, 0], forces_last[i, 1], forces_last[i, 2]
+            f_out[o, 0] = r00 * f0 + r01 * f1 + r02 * f2
+            f_out[o, 1] = r10 * f0 + r11 * f1 + r12 * f2
+            f_out[o, 2] = r20 * f0 + r21 * f1 + r22 * f2
+
+
 class HoldState:
     """What the linear-cost rule keeps from a solve: the positions [m], forces [N], fragment
     labels, the near pairs (pi < pj) with 1/denom^2 [1/m^2], the fragments' far-gap bounds
@@ -528,7 +564,9 @@ def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, members,
     """One callback of the rule at linear cost where it can be (module docstring): fit the
     fragments' rotations into R; m exactly over the near pairs; the far pairs inside each
     fragment and between each two fragments bounded, and measured pair by pair only where that
-    bound reaches eps - max a (each pair against its own threshold: :func:`held_motion`).
+    bound reaches eps - max a, and then only the pairs whose spheres' own terms can reach it
+    (each pair against its own threshold: :func:`held_motion`).  Indices read from arrays go
+    through :func:`_u` (no negative-index fix-up: ~1/3 fewer instructions at 50 spheres).
     Returns (status, m, i, j, gap): status 1 if some far pairs were measured, else 0; m (not
     the full maximum once it reached eps: the rule re-solves); the closest pair (i, j) and its
     surface gap ``gap`` [m] -- over the near pairs (no far pair can have closed while m < eps,
@@ -540,55 +578,56 @@ def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, members,
     thr = eps - params[5]                   # (params[5]: the largest motion already held through)
     n = pos.shape[0]
     ncomp = R.shape[0]
-    fit_grouped(pos, pos_last, members, first, R)
-    w = np.empty((n, 3))
-    db = np.empty((ncomp, 3))
-    dmax = np.empty(ncomp)
-    wmax = np.empty(ncomp)
+    buf = np.empty(12 * ncomp + 5 * n)     # (one allocation)
+    means = buf[:6 * ncomp].reshape((ncomp, 6))
+    fs = buf[6 * ncomp:12 * ncomp].reshape((6, ncomp))
+    ws = buf[12 * ncomp:].reshape((n, 5))
+    fit_grouped(pos, pos_last, members, first, R, means)
+    # per sphere: e = (x - m_c) - R_c (x_last - m_c,last) (w minus its fragment mean), |e|^2 and
+    # |d - mean_c d|^2; per fragment: mean_c d, max |d - mean d|, the two largest |e|
     for c in range(ncomp):
         lo, hi = first[c], first[c + 1]
+        m00, m01, m02, m10, m11, m12 = means[c, 0], means[c, 1], means[c, 2], means[c, 3], means[c, 4], means[c, 5]
+        fs[0, c], fs[1, c], fs[2, c] = m10 - m00, m11 - m01, m12 - m02
+        if hi - lo == 1:                    # a single sphere: R = 1, no spread
+            k = _u(members[_u(lo)])
+            ws[k, 0] = ws[k, 1] = ws[k, 2] = ws[k, 3] = ws[k, 4] = 0.0
+            fs[3, c] = fs[4, c] = fs[5, c] = 0.0
+            continue
         r00, r01, r02 = R[c, 0, 0], R[c, 0, 1], R[c, 0, 2]
         r10, r11, r12 = R[c, 1, 0], R[c, 1, 1], R[c, 1, 2]
         r20, r21, r22 = R[c, 2, 0], R[c, 2, 1], R[c, 2, 2]
-        wb0 = wb1 = wb2 = d0 = d1 = d2 = 0.0
+        E1 = E2 = D2 = 0.0
         for t in range(lo, hi):
-            k = members[t]
-            l0, l1, l2 = pos_last[k, 0], pos_last[k, 1], pos_last[k, 2]
-            w0 = pos[k, 0] - (r00 * l0 + r01 * l1 + r02 * l2)
-            w1 = pos[k, 1] - (r10 * l0 + r11 * l1 + r12 * l2)
-            w2 = pos[k, 2] - (r20 * l0 + r21 * l1 + r22 * l2)
-            w[k, 0], w[k, 1], w[k, 2] = w0, w1, w2
-            wb0 += w0
-            wb1 += w1
-            wb2 += w2
-            d0 += pos[k, 0] - l0
-            d1 += pos[k, 1] - l1
-            d2 += pos[k, 2] - l2
-        cnt = float(hi - lo)
-        wb0, wb1, wb2, d0, d1, d2 = wb0 / cnt, wb1 / cnt, wb2 / cnt, d0 / cnt, d1 / cnt, d2 / cnt
-        W2 = D2 = 0.0
-        for t in range(lo, hi):
-            k = members[t]
-            e0, e1, e2 = w[k, 0] - wb0, w[k, 1] - wb1, w[k, 2] - wb2
-            W2 = max(W2, e0 * e0 + e1 * e1 + e2 * e2)
-            e0 = pos[k, 0] - pos_last[k, 0] - d0
-            e1 = pos[k, 1] - pos_last[k, 1] - d1
-            e2 = pos[k, 2] - pos_last[k, 2] - d2
-            D2 = max(D2, e0 * e0 + e1 * e1 + e2 * e2)
-        db[c, 0], db[c, 1], db[c, 2] = d0, d1, d2
-        dmax[c] = math.sqrt(D2)
-        wmax[c] = math.sqrt(W2)
-    # the near pairs, exactly, and their smallest surface gap (its square root only where it
-    # may be below the current one)
+            k = _u(members[_u(t)])
+            l0, l1, l2 = pos_last[k, 0] - m00, pos_last[k, 1] - m01, pos_last[k, 2] - m02
+            p0, p1, p2 = pos[k, 0] - m10, pos[k, 1] - m11, pos[k, 2] - m12
+            e0 = p0 - (r00 * l0 + r01 * l1 + r02 * l2)
+            e1 = p1 - (r10 * l0 + r11 * l1 + r12 * l2)
+            e2 = p2 - (r20 * l0 + r21 * l1 + r22 * l2)
+            q = e0 * e0 + e1 * e1 + e2 * e2
+            g = (p0 - l0) ** 2 + (p1 - l1) ** 2 + (p2 - l2) ** 2
+            ws[k, 0], ws[k, 1], ws[k, 2], ws[k, 3], ws[k, 4] = e0, e1, e2, q, g
+            if q > E2:
+                if q > E1:
+                    E1, E2 = q, E1
+                else:
+                    E2 = q
+            D2 = max(D2, g)
+        fs[3, c] = math.sqrt(D2)
+        fs[4, c] = math.sqrt(E1)
+        fs[5, c] = math.sqrt(E2)
+    # the near pairs (inside one fragment: w_i - w_j = e_i - e_j), exactly, and their smallest
+    # surface gap (its square root only where it may be below the current one)
     worst2 = 0.0
     bi = bj = -1
     gap = np.inf
     for t in range(pi.shape[0]):
-        i = pi[t]
-        j = pj[t]
-        b0 = w[i, 0] - w[j, 0]
-        b1 = w[i, 1] - w[j, 1]
-        b2 = w[i, 2] - w[j, 2]
+        i = _u(pi[t])
+        j = _u(pj[t])
+        b0 = ws[i, 0] - ws[j, 0]
+        b1 = ws[i, 1] - ws[j, 1]
+        b2 = ws[i, 2] - ws[j, 2]
         v = (b0 * b0 + b1 * b1 + b2 * b2) * inv_d2[t]
         if v > worst2:
             worst2 = v
@@ -597,35 +636,62 @@ def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, members,
         if lim > 0.0 and d2 < lim * lim:
             g = math.sqrt(d2) - radii[i] - radii[j]
             if g < gap:
-                gap, bi, bj = g, i, j
+                gap, bi, bj = g, pi[t], pj[t]
     m = max(math.sqrt(worst2), frame_motion(pos, pos_last, radii, labels, R, params))
-    # the far pairs: a fragment's own, |w_i - w_j| <= 2 max |w - mean w| over >= G + rp; two
-    # fragments', |d_i - d_j| <= |mean d - mean d'| + max |d - mean d| + max' over >= gfar + rp
+    # the far pairs: a fragment's own, |w_i - w_j| <= |e_i| + |e_j| over >= G + rp; two
+    # fragments', |d_i - d_j| <= |mean d - mean d'| + |d_i - mean d| + |d_j - mean d'| over
+    # >= gfar + rp.  Where the fragment's (or the two fragments') largest terms reach the
+    # threshold, only the pairs of spheres whose own terms can reach it are measured: a pair
+    # with |e_i| < K - max |e| has |e_i| + |e_j| < K
     status = 0
     for c in range(ncomp):
         if m >= eps:
             break
-        if 2.0 * wmax[c] / (G + rp) >= thr:
+        K = thr * (G + rp)
+        if fs[4, c] + fs[5, c] >= K:
             status = 1
+            cut = K - fs[4, c]
+            cut2 = cut * cut if cut > 0.0 else 0.0
             for t in range(first[c], first[c + 1]):
                 i = members[t]
+                if ws[i, 3] < cut2:
+                    continue
                 for u in range(t + 1, first[c + 1]):
-                    m = max(m, _scaled_motion(pos, pos_last, radii, rp, labels, R, debt, eps, i, members[u]))
+                    if ws[members[u], 3] >= cut2:
+                        m = max(m, _scaled_motion(pos, pos_last, radii, rp, labels, R, debt, eps, i, members[u]))
+        a0, a1, a2, dm = fs[0, c], fs[1, c], fs[2, c], fs[3, c]
+        cu = _u(c)
+        hit = 0
+        for c2 in range(c + 1, ncomp):
+            # (dd + dmax + dmax') / (gfar + rp) >= thr, without a square root or a division
+            u = _u(c2)
+            room = thr * (gfar[cu, u] + rp) - dm - fs[3, u]
+            dd2 = (a0 - fs[0, u]) ** 2 + (a1 - fs[1, u]) ** 2 + (a2 - fs[2, u]) ** 2
+            hit += (room <= 0.0) | (dd2 >= room * room)
+        if hit == 0:
+            continue
         for c2 in range(c + 1, ncomp):
             if m >= eps:
                 break
-            # (dd + dmax + dmax') / (gfar + rp) >= thr, without a square root or a division
-            room = thr * (gfar[c, c2] + rp) - dmax[c] - dmax[c2]
-            dd2 = (db[c, 0] - db[c2, 0]) ** 2 + (db[c, 1] - db[c2, 1]) ** 2 + (db[c, 2] - db[c2, 2]) ** 2
+            room = thr * (gfar[c, c2] + rp) - dm - fs[3, c2]
+            dd2 = (a0 - fs[0, c2]) ** 2 + (a1 - fs[1, c2]) ** 2 + (a2 - fs[2, c2]) ** 2
             if room <= 0.0 or dd2 >= room * room:
                 status = 1
+                # the pair's own terms: dev_i >= K - dd - dmax' (and the same for c2's spheres)
+                room = thr * (gfar[c, c2] + rp) - math.sqrt(dd2)
+                cut, cut_2 = room - fs[3, c2], room - dm
+                cut = cut * cut if cut > 0.0 else 0.0
+                cut_2 = cut_2 * cut_2 if cut_2 > 0.0 else 0.0
                 for t in range(first[c], first[c + 1]):
                     i = members[t]
+                    if ws[i, 4] < cut:
+                        continue
                     for u in range(first[c2], first[c2 + 1]):
-                        m = max(m, _scaled_motion(pos, pos_last, radii, rp, labels, R, debt, eps, i, members[u]))
+                        if ws[members[u], 4] >= cut_2:
+                            m = max(m, _scaled_motion(pos, pos_last, radii, rp, labels, R, debt, eps, i, members[u]))
     if m < eps:
         if gap >= 0.0:
-            write_held(forces_last, labels, R, order, f_out)
+            write_held_grouped(forces_last, members, first, R, order, f_out)
     elif status == 1:                       # a far pair moved by eps: it may have closed in too
         bi, bj, _, gap = closest_pair(pos, radii)
     return status, m, bi, bj, gap

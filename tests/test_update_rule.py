@@ -253,3 +253,25 @@ def test_components_are_scipys_connected_components():
                                    directed=False)[1]
         assert np.array_equal(components(p, n), ref)
     assert np.array_equal(components(np.zeros((0, 2), np.int64), 3), [0, 1, 2])
+
+
+def test_held_forces_written_by_fragment_equal_sphere_by_sphere():
+    """write_held_grouped (the callback's: each fragment's rotation in registers, a single
+    sphere's force copied) writes the same bits as write_held (R_c(i) F_i sphere by sphere),
+    through a shuffled id order, with single spheres, dimers and larger fragments."""
+    from lammps_plugin.update_rule import group_by_label, write_held, write_held_grouped
+
+    rng = np.random.default_rng(3)
+    n = 40
+    labels = np.concatenate([np.arange(8), np.repeat(np.arange(8, 12), 2), np.repeat([12, 13], [10, 14])])
+    rng.shuffle(labels)
+    ncomp = int(labels.max()) + 1
+    R = np.stack([np.eye(3) if np.sum(labels == c) == 1 else _rot(rng.standard_normal(3), rng.uniform(0, 3))
+                  for c in range(ncomp)])
+    F = rng.standard_normal((n, 3)) * 1e-9
+    order = rng.permutation(n).astype(np.int64)
+    members, first = group_by_label(labels.astype(np.int64), ncomp)
+    a, b = np.full((n, 3), np.nan), np.full((n, 3), np.nan)
+    write_held(F, labels.astype(np.int64), R, order, a)
+    write_held_grouped(F, members, first, R, order, b)
+    assert np.array_equal(a, b)
