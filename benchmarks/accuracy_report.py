@@ -267,6 +267,71 @@ def octree_rows(quick):
     return rows
 
 
+def local_rows(quick):
+    """A local re-solve (``bem_local 1``, ``Solver.solve_local``) against a global warm solve and
+    against holding every force: an agglomerate solved at x0, then one tenth of it (the spheres
+    nearest one surface point) pushed 3e-3 r_p (the adaptive rule's scale, ``bem_adapt 3e-3``)
+    and the rest 3e-5 r_p, in random directions; re-solved are the pushed spheres and their
+    neighbours (surface gap < 0.5 r_p, the coupling's rule), the others keep their forces of x0.
+    Errors against a cold solve at x1, tol 1e-9 (max over spheres of |dF_i| / max |F|)."""
+    rows = []
+    for n in ((200,) if quick else (200, 500)):
+        rows += _local_rows(n)
+    return rows
+
+
+def _local_rows(n):
+    import bem_benchmark as B
+
+    from lammps_plugin import bem
+    from lammps_plugin.update_rule import LINK_GAP, near_pairs
+
+    x0, q = B.system(n)
+    rng = np.random.default_rng(4)
+    tip = x0[np.argmax(x0[:, 2])]
+    moved = np.argsort(np.linalg.norm(x0 - tip, axis=1))[: n // 10]
+    u = rng.standard_normal((n, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    step = np.full(n, 3e-5 * RP)
+    step[moved] = 3e-3 * RP
+    x1 = x0 + u * step[:, None]
+    pairs, _ = near_pairs(x0, np.full(n, RP), LINK_GAP * RP)
+    S = np.zeros(n, bool)
+    S[moved] = True
+    S[pairs[S[pairs[:, 1]], 0]] = True
+    S[pairs[S[pairs[:, 0]], 1]] = True
+    S = np.flatnonzero(S)
+    fine = bem.Solver(np.full(n, RP), q, 10.0, tol=1e-9).solve(x1)
+    scale = np.abs(fine.forces).max()
+    solver = bem.Solver(np.full(n, RP), q, 10.0)
+    first = solver.solve(x0)
+    state = solver.warm_state()
+
+    def global_solve():
+        solver.set_warm_state(**state)
+        r = solver.solve(x1)
+        return r.forces, r.interaction_energy, r.iterations
+
+    def local_solve():
+        solver.set_warm_state(**state)
+        FS, U, it, _ = solver.solve_local(x1, S)
+        F = first.forces.copy()
+        F[S] = FS
+        return F, U, it
+
+    rows = []
+    work = f"{n}-particle agglomerate, κp=10, {len(moved)} spheres moved 3e-3 rp, the rest 3e-5 rp"
+    for label, fn in (("hold (no solve)", lambda: (first.forces, first.interaction_energy, 0)),
+                      ("global warm solve", global_solve),
+                      (f"local re-solve ({len(S)} spheres)", local_solve)):
+        t, (F, U, it) = timed(fn, 3)
+        rows.append(dict(workload=work, knob="update", value=label,
+                         force_err=float(np.abs(F - fine.forces).max() / scale),
+                         u_err=abs(U - fine.interaction_energy) / abs(fine.interaction_energy),
+                         time_s=t, iterations=it, default=False))
+    return rows
+
+
 def wall_rows(quick):
     """The electrostatic wall (bem/wall.py): a grounded plane against the exact mirror system
     (the spheres and mirror spheres carrying -q, bem/reference.py; U_wall = U_mirror / 2), one
@@ -418,6 +483,7 @@ def build(out: Path, quick: bool, tables: dict | None = None) -> str:
     pareto_plot(meth_rows, out / "pareto_method.png", knob="method")
     tree_rows = treecode_rows(quick, x50)
     oct_rows = octree_rows(quick)
+    loc_rows = local_rows(quick)
     w_rows = wall_rows(quick)
     imp_rows, imp_tmax = impact_resolution_rows(quick)
     ext_text, _ = extreme_cases.report(quick)
@@ -471,6 +537,14 @@ def build(out: Path, quick: bool, tables: dict | None = None) -> str:
           "Errors: against the same solve pair by pair. Cost against N: `python3 benchmarks/bench_bem_scale.py` "
           "(docs/performance.md).", "",
           fmt_table(oct_rows, cols),
+          "## Local re-solves (`bem_local 1`)", "",
+          "An update that costs what moved (lammps_plugin/bem/solver.py `Solver.solve_local`, the coupling's "
+          "`bem_local 1`): only the spheres that moved and their neighbours are re-solved, rows S of the system "
+          "with the other spheres' densities kept; the others keep their last forces. Here one tenth of an "
+          "agglomerate moved by the adaptive rule's bound, the rest a hundred times less; errors against a cold "
+          "solve at the new positions, tol 1e-9. The error of a whole run of local re-solves, one after the "
+          "other on recorded configurations: `python3 benchmarks/moved_region.py chain` (docs/performance.md).", "",
+          fmt_table(loc_rows, cols),
           WALL_SECTION, "", fmt_table(w_rows, cols),
           "## 50-particle impact: patches per particle (error on the dynamics)", "",
           f"Charged impact (κp = 10, seed 1, v_im = 0.25 m/s, {imp_tmax * 1e6:g} µs window containing the impact, "
@@ -498,7 +572,7 @@ def build(out: Path, quick: bool, tables: dict | None = None) -> str:
     (out / "accuracy_report.md").write_text(text)
     if tables is not None:
         tables.update(resolution=res_rows, tolerance=tol_rows, agglomerate=agg_rows, method=meth_rows,
-                      treecode=tree_rows, octree=oct_rows, wall=w_rows, impact_resolution=imp_rows, interval=int_rows,
+                      treecode=tree_rows, octree=oct_rows, local=loc_rows, wall=w_rows, impact_resolution=imp_rows, interval=int_rows,
                       energy=energy_rows)
     return text
 

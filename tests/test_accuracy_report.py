@@ -18,7 +18,9 @@ from lammps_plugin.bem import BEMResolutionWarning
 
 COMMITTED = ROOT / "docs" / "accuracy_report.md"
 #: workloads the quick report leaves out (benchmarks/accuracy_report.py, octree_rows: N = 1000)
-QUICK_SKIPS = {"Far field of many spheres: octree cells (N ≥ 200)": {"1000-particle agglomerate, κp=10, cold solve"}}
+QUICK_SKIPS = {"Far field of many spheres: octree cells (N ≥ 200)": {"1000-particle agglomerate, κp=10, cold solve"},
+               "Local re-solves (`bem_local 1`)": {"500-particle agglomerate, κp=10, 50 spheres moved 3e-3 rp, "
+                                                   "the rest 3e-5 rp"}}
 DT_C = 2.5e-9    # the decks' collision time step dt_C (inputs/table1.lmp) [s]
 
 
@@ -114,6 +116,8 @@ def test_every_quick_row_is_present(report):
     assert [r["value"] for r in tree] == ["-", "1.00e-02", "1.00e-04"]
     octree = table(report, "Far field of many spheres: octree cells (N ≥ 200)")[1]
     assert [r["value"] for r in octree] == ["pair by pair", "treecode", "FMM"]
+    local = table(report, "Local re-solves (`bem_local 1`)")[1]
+    assert [r["value"].split(" (")[0] for r in local] == ["hold", "global warm solve", "local re-solve"]
     wall = table(report, "Electrostatic wall (images)")[1]
     assert [r["value"] for r in wall] == ["200", "392", "800"] * 3 + ["392", "none", "glass, κ_w = 5",
                                                                       "metal (grounded)"]
@@ -309,3 +313,15 @@ def test_wall_converges_to_the_mirror_system(report):
     assert num(cluster["max force error"]) < 3e-5 and num(cluster["U_inter error"]) < 1e-6
     cost = {r["value"]: num(r["time [s]"]) for r in rows if r["knob"] == "wall"}
     assert all(t > 0 for t in cost.values())
+
+
+def test_a_local_re_solve_fixes_what_moved(report):
+    """A tenth of a 200-sphere agglomerate moved by the adaptive rule's bound (3e-3 r_p), the
+    rest by 3e-5 r_p: re-solving only the moved spheres and their neighbours (Solver.solve_local)
+    takes the force error to at most a quarter of holding every force (measured 1/11: what is
+    left is the held spheres' own small motion and the boundary of the re-solved set), and
+    never below the global warm solve's."""
+    rows = {r["value"].split(" (")[0]: r for r in table(report, "Local re-solves (`bem_local 1`)")[1]}
+    hold, glob, loc = (num(rows[k]["max force error"]) for k in ("hold", "global warm solve", "local re-solve"))
+    assert glob <= loc <= 0.25 * hold, (hold, glob, loc)
+    assert num(rows["local re-solve"]["GMRES it."]) >= 1 and hold > 1e-3
