@@ -649,16 +649,25 @@ def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, members,
             break
         K = thr * (G + rp)
         if fs[4, c] + fs[5, c] >= K:
+            # a pair over its own threshold (G + rp)(eps - max(a_i, a_j)) needs both |e| >= K -
+            # max |e| (K: the smallest threshold), and its tighter sphere i (the larger a) needs
+            # |e_i| + max |e| >= (G + rp)(eps - a_i): the loop runs over those i, each against
+            # the spheres not tighter than itself (a tie: both are such an i, measured once)
             status = 1
-            cut = K - fs[4, c]
+            e1 = fs[4, c]
+            cut = K - e1
             cut2 = cut * cut if cut > 0.0 else 0.0
             for t in range(first[c], first[c + 1]):
                 i = members[t]
                 if ws[i, 3] < cut2:
                     continue
-                for u in range(t + 1, first[c + 1]):
-                    if ws[members[u], 3] >= cut2:
-                        m = max(m, _scaled_motion(pos, pos_last, radii, rp, labels, R, debt, eps, i, members[u]))
+                own = (G + rp) * (eps - debt[i]) - e1
+                if own > 0.0 and ws[i, 3] < own * own:
+                    continue
+                for u in range(first[c], first[c + 1]):
+                    j = members[u]
+                    if ws[j, 3] >= cut2 and (debt[j] < debt[i] or (debt[j] == debt[i] and u > t)):
+                        m = max(m, _scaled_motion(pos, pos_last, radii, rp, labels, R, debt, eps, i, j))
         a0, a1, a2, dm = fs[0, c], fs[1, c], fs[2, c], fs[3, c]
         cu = _u(c)
         hit = 0
