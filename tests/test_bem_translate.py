@@ -258,7 +258,9 @@ def test_lanes_kernel_is_the_pair_by_pair_sum_to_the_tolerance(n):
     to its full degrees, the same series) to round-off, at 1e-7 within the truncation
     tolerance (a lane taken beyond its own degrees adds terms below it), with spare lanes
     (n - 1 sources not a multiple of four), radii 0.7-1.0 and gaps down to 0.06 radii; serial
-    and parallel builds the same bits."""
+    and parallel builds the same sums to round-off (1e-13 of the largest coefficient: both are
+    fastmath builds, and numba inlines a callee compiled in the same process but only calls one
+    loaded from its cache, so the two may contract and reorder differently; measured 4e-18)."""
     from lammps_plugin.bem import lanes
 
     rng = np.random.default_rng(n)
@@ -277,4 +279,4 @@ def test_lanes_kernel_is_the_pair_by_pair_sum_to_the_tolerance(n):
             lanes.m2l_local_lanes(c, r, C, L, Q, np.log(tol), tabs[-1], par, targets)
             scale = np.abs(ref).max()
             assert np.abs(got - ref).max() <= rtol * scale, (Q, tol)
-            np.testing.assert_array_equal(par, got)
+            assert np.abs(par - got).max() <= 1e-13 * scale, (Q, tol)
