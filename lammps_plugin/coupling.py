@@ -726,7 +726,7 @@ class Coupling:
         if S.size > LOCAL_MAX_SHARE * n:
             return False
         forces = np.empty((n, 3))
-        update_rule.write_held(h.forces_last, h.labels, h.R, np.arange(n), forces)
+        update_rule.write_held_grouped(h.forces_last, h.members, h.first, h.R, np.arange(n), forces)
         energy = self.last_energy
         if S.size:
             FS, energy, it, res = self.solver.solve_local(pos, S, t=ntimestep)

@@ -477,7 +477,8 @@ def frame_motion(pos, pos_last, radii, labels, R, params):
 
 @njit(cache=True)
 def write_held(forces_last, labels, R, order, f_out):
-    """f_out[order[i]] = R_c(i) F_i^last [N]: the last forces turned with their fragments."""
+    """f_out[order[i]] = R_c(i) F_i^last [N]: the last forces turned with their fragments (the
+    definition; the callback and the local re-solves use :func:`write_held_grouped`, the same bits)."""
     for i in range(forces_last.shape[0]):
         c = labels[i]
         o = order[i]
@@ -644,10 +645,10 @@ def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, members,
     # threshold, only the pairs of spheres whose own terms can reach it are measured: a pair
     # with |e_i| < K - max |e| has |e_i| + |e_j| < K
     status = 0
+    K = thr * (G + rp)
     for c in range(ncomp):
         if m >= eps:
             break
-        K = thr * (G + rp)
         if fs[4, c] + fs[5, c] >= K:
             # a pair over its own threshold (G + rp)(eps - max(a_i, a_j)) needs both |e| >= K -
             # max |e| (K: the smallest threshold), and its tighter sphere i (the larger a) needs
