@@ -32,6 +32,7 @@ from numba import njit, prange
 
 from . import lanes, translate
 from .translate import axis_frame, from_axis, to_axis
+from .treecode import _build_tree as _split
 
 #: spheres per leaf cell
 LEAF = 8
@@ -57,42 +58,35 @@ class SphereTree:
 
 
 def build_tree(centers: np.ndarray, radii: np.ndarray, leaf: int = LEAF) -> SphereTree:
-    """Split at the bounding-box centre until a cell holds <= ``leaf`` spheres."""
-    N = len(centers)
-    cells = [np.arange(N)]
-    child0, nchild = [0], [0]
-    k = 0
-    while k < len(cells):
-        idx = cells[k]
-        if len(idx) > leaf:
-            x = centers[idx]
-            mid = 0.5 * (x.min(0) + x.max(0))
-            octant = ((x[:, 0] > mid[0]).astype(int) + 2 * (x[:, 1] > mid[1]) + 4 * (x[:, 2] > mid[2]))
-            kids = [idx[octant == o] for o in range(8) if np.any(octant == o)]
-            child0[k], nchild[k] = len(cells), len(kids)
-            for kid in kids:
-                cells.append(kid)
-                child0.append(0)
-                nchild.append(0)
-        k += 1
-    # leaves in breadth-first order own contiguous ranges of perm
-    perm = np.empty(N, np.int64)
-    first = np.zeros(len(cells), np.int64)
-    count = np.array([len(c) for c in cells], np.int64)
-    pos = 0
-    order = [0]
-    while order:                               # depth-first: every cell's spheres contiguous
-        c = order.pop()
-        first[c] = pos if nchild[c] == 0 else -1
-        if nchild[c] == 0:
-            perm[pos:pos + count[c]] = cells[c]
-            pos += count[c]
-        else:
-            order.extend(range(child0[c] + nchild[c] - 1, child0[c] - 1, -1))
-    z = np.array([centers[c].mean(0) for c in cells])
-    R = np.array([np.max(np.linalg.norm(centers[c] - z[i], axis=1) + radii[c]) for i, c in enumerate(cells)])
-    return SphereTree(z=np.ascontiguousarray(z), R=R, perm=perm, first=first, count=count,
-                      child0=np.array(child0, np.int64), nchild=np.array(nchild, np.int64))
+    """Split at the bounding-box centre until a cell holds <= ``leaf`` spheres (or all its
+    centres coincide), breadth first, each cell's spheres in their order of ``centers`` by
+    octant: compiled (:func:`.treecode._build_tree`, the patch octree's own split), 14.6 ms -> 0.19 ms
+    at 500 spheres, once per solve and per local re-solve."""
+    c = np.ascontiguousarray(centers, float)
+    perm, start, end, child, nchild, _, _ = _split(c, int(leaf))
+    leaves = nchild == 0
+    z, R = _cell_spheres(c, np.ascontiguousarray(radii, float), perm, start, end)
+    return SphereTree(z=z, R=R, perm=perm, first=np.where(leaves, start, -1), count=end - start,
+                      child0=np.where(leaves, 0, child[:, 0]), nchild=nchild)
+
+
+@njit(cache=True)
+def _cell_spheres(centers, radii, perm, start, end):
+    """Cell centres z (the mean of the member centres) and radii R = max_j |c_j - z| + a_j [m]."""
+    nc = start.shape[0]
+    z = np.zeros((nc, 3))
+    R = np.zeros(nc)
+    for k in range(nc):
+        for t in range(start[k], end[k]):
+            for d in range(3):
+                z[k, d] += centers[perm[t], d]
+        for d in range(3):
+            z[k, d] /= end[k] - start[k]
+        for t in range(start[k], end[k]):
+            j = perm[t]
+            e0, e1, e2 = centers[j, 0] - z[k, 0], centers[j, 1] - z[k, 1], centers[j, 2] - z[k, 2]
+            R[k] = max(R[k], np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) + radii[j])
+    return z, R
 
 
 @lru_cache(maxsize=8)
