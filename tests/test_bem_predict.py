@@ -62,7 +62,7 @@ def test_without_times_the_step_is_one_and_predict_false_is_the_plain_warm_start
         ra, rb = a.solve(path(x, k), t=2.0 * k), b.solve(path(x, k))
     assert np.array_equal(ra.forces, rb.forces)
     c = Solver(np.full(len(q), RP), q, 10.0, n_patches=200, predict=False)
-    assert c._alpha(5.0) == 0.0 and a._alpha(8.0) == 1.0 and a._alpha(100.0) == 2.0
+    assert np.all(c._alphas(5.0) == 0.0) and np.all(a._alphas(8.0) == 1.0) and np.all(a._alphas(100.0) == 2.0)
 
 
 def test_only_a_measured_change_is_extrapolated():
@@ -78,7 +78,7 @@ def test_only_a_measured_change_is_extrapolated():
         if k >= 2 and r.iterations == 0:
             seen += 1
             assert S.warm_state()["dx"].size == 0
-            assert S._alpha(k + 1.0) == 0.0
+            assert np.all(S._alphas(k + 1.0) == 0.0)
     assert seen >= 3                                   # measured: 4 of the 8
 
 
@@ -137,3 +137,32 @@ def test_a_random_walk_keeps_the_plain_warm_start():
         if predict:
             assert not S.warm_state()["ok"][0]
     assert its[True] <= its[False] + 2, its           # measured: equal (22 and 22)
+
+
+def test_local_re_solves_predict_their_spheres():
+    """Local re-solves (Solver.solve_local, the coupling's ``bem_local``) along the smooth path:
+    each sphere keeps its own last two solve times and step, so a local re-solve of half the
+    cluster starts from its spheres' predicted densities and leaves the other half's steps for
+    their own next solve.  Fewer iterations than without the predictor, every residual <= tol,
+    and the forces on S within the held-force level of a tight global solve (as
+    tests/test_local_resolve.py asks of a local solve).  Measured: 11 -> 7 iterations over the
+    six re-solves."""
+    x, q = cluster()
+    halves = (np.arange(6), np.arange(6, 12))
+    T = Solver(np.full(len(q), RP), q, 10.0, n_patches=200, tol=1e-10)
+    its = {}
+    for predict in (False, True):
+        S = Solver(np.full(len(q), RP), q, 10.0, n_patches=200, predict=predict)
+        for k in range(3):
+            S.solve(path(x, k), t=3.0 * k)
+        its[predict] = 0
+        for k in range(3, 9):
+            part = halves[k % 2]
+            F, _, it, res = S.solve_local(path(x, k), part, t=3.0 * k)
+            assert res <= S.tol
+            its[predict] += it
+            ref = T.solve(path(x, k)).forces
+            assert np.abs(F - ref[part]).max() <= 2e-3 * np.abs(ref).max()
+            if predict:
+                assert np.all(S._ts[part, 1] == 3.0 * k) and np.all(S._ts[halves[(k + 1) % 2], 1] < 3.0 * k)
+    assert its[True] <= 0.8 * its[False], its

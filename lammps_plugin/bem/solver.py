@@ -333,7 +333,12 @@ class Solver:
     x_{k-1} turned with the spheres), alpha = (t - t_k) / (t_k - t_{k-1}) (at most 2) when
     :meth:`solve` is given the configuration's time ``t``, else 1 (an adaptive update rule
     re-solves after about the same motion each time): a linear predictor in time, as
-    polarizable force fields in MD use.  Only a change that GMRES measured is extrapolated: not
+    polarizable force fields in MD use.  Sphere by sphere: each keeps the times of its own last
+    two solves and its change between them, so that :meth:`solve_local` (which re-solves some
+    spheres) predicts its spheres and leaves the others' steps for a later solve (in the
+    500-primary window's replay, ``benchmarks/bench_solve_replay.py --scene np500``, GMRES
+    iterations 1.94 -> 1.56 per global solve, 3.01 -> 1.73 per local re-solve).  Only a change
+    that GMRES measured is extrapolated: not
     after a solve that took its start as it was (0 iterations), nor a change below
     ``PREDICT_MIN`` tol |x| (the solve's own error, which would otherwise be fed back from
     solve to solve and make the forces drift within the tolerance).  After each solve it checks
@@ -375,7 +380,7 @@ class Solver:
         self._x = None  # warm start (N, ncoef-1)
         self.predict = bool(predict)
         self._dx = None  # the last solve's change from the start it was given (N, ncoef-1)
-        self._t = (None, None)  # times of the last two solves (t_{k-1}, t_k), when given
+        self._ts = np.full((N, 2), np.nan)  # per sphere: times of its last two solves (NaN: not given)
         self._predict_ok = True  # the last solve's check: would its step have helped?
         self._warned_resolution = False
         self.N = N
@@ -424,7 +429,7 @@ class Solver:
         def arr(a):
             return np.zeros(0) if a is None else np.asarray(a, float)
         return {"x": arr(self._x), "dx": arr(self._dx),
-                "t": np.array([np.nan if v is None else v for v in self._t]),
+                "t": self._ts.ravel().copy(),
                 "ok": np.array([self._predict_ok])}
 
     def set_warm_state(self, x, dx=None, t=None, ok=None) -> None:
@@ -441,20 +446,42 @@ class Solver:
         self._x, self._dx = arr(x), arr(dx)
         if self._x is None:
             self._dx = None
-        tt = (None, None)
-        if t is not None and np.size(t) == 2:
-            tt = tuple(float(v) if np.isfinite(v) else None for v in np.asarray(t, float))
-        self._t = tt
+        self._ts = np.full((self.N, 2), np.nan)   # t: (N, 2) per sphere, or (2,) for all (older states)
+        if t is not None and np.size(t) in (2, 2 * self.N):
+            self._ts[:] = np.asarray(t, float).reshape(-1, 2)
         self._predict_ok = True if ok is None or np.size(ok) == 0 else bool(np.asarray(ok).ravel()[0])
 
-    def _alpha(self, t):
-        """The predictor's factor: (t - t_k)/(t_k - t_{k-1}) capped at 2; 1 without times."""
+    def _alphas(self, t):
+        """The predictor's factors (N,): (t - t_k)/(t_k - t_{k-1}) capped at 2 with sphere i's
+        own last two solve times; 1 where they (or t) are not known; 0 without a step."""
         if not self.predict or self._dx is None:
-            return 0.0
-        t0, t1 = self._t
-        if t is None or t0 is None or t1 is None or not (t1 > t0) or not (t >= t1):
-            return 1.0
-        return min(2.0, (t - t1) / (t1 - t0))
+            return np.zeros(self.N)
+        t0, t1 = self._ts[:, 0], self._ts[:, 1]
+        if t is None:
+            return np.ones(self.N)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ok = (t1 > t0) & (t >= t1)                 # False where NaN
+            return np.where(ok, np.minimum(2.0, (t - t1) / np.where(ok, t1 - t0, 1.0)), 1.0)
+
+    def _solved(self, S, t):
+        """Spheres S (indices or a slice) were solved at time t (None: not given)."""
+        self._ts[S, 0] = self._ts[S, 1]
+        self._ts[S, 1] = np.nan if t is None else t
+
+    def _new_step(self, S, dx, x, alpha, dx_prev):
+        """After a solve of spheres S that moved their densities by dx from the (unpredicted)
+        start to x: dx becomes their next step where GMRES measured a change above the solve's
+        own error (else none); the check of whether the step taken (alpha dx_prev) helped."""
+        if dx_prev is not None and np.any(alpha[:, None] * dx_prev):
+            self._predict_ok = bool(np.linalg.norm(dx - alpha[:, None] * dx_prev) < np.linalg.norm(dx))
+        big = np.linalg.norm(dx) > PREDICT_MIN * self.tol * np.linalg.norm(x)
+        if self._dx is None:
+            if not big:
+                return
+            self._dx = np.zeros_like(self._x)
+        self._dx[S] = dx if big else 0.0
+        if not np.any(self._dx):
+            self._dx = None
 
     # -- helpers --------------------------------------------------------------
     def _en(self, e):
@@ -488,8 +515,8 @@ class Solver:
                     BEMResolutionWarning, stacklevel=2)
                 self._warned_resolution = True
         with _blas_serial():
-            res = self._solve_m2l(centers, external_field, self._alpha(t), self._predict_ok)
-        self._t = (self._t[1], t) if t is not None else (None, None)
+            res = self._solve_m2l(centers, external_field, self._alphas(t), self._predict_ok)
+        self._solved(slice(None), t)
         return res
 
     def _check_converged(self, res, it, what=""):
@@ -522,6 +549,13 @@ class Solver:
         scale = (self.dk[S][:, None] / self.D[S])[:, 1:]
         field_tol = 0.1 * self.tol
         x = np.array(self._x, float).reshape(N, nc - 1)
+        if t is not None:
+            t = wall.finite_number("t", t)
+        x_start = x[S].copy()                    # the predictor's next step is xS - x_start
+        alpha = self._alphas(t)[S]
+        dx_prev = self._dx[S] if np.any(alpha) else None
+        if dx_prev is not None and self._predict_ok:
+            x[S] += alpha[:, None] * dx_prev
         with _blas_serial():
             tree = spheretree.build_tree(centers, self.radii) if N >= self.tree_min else None
             C = np.zeros((N, nc))
@@ -552,9 +586,13 @@ class Solver:
         self._check_converged(res, it, f" (local re-solve of {S.size} spheres)")
         x[S] = xS
         self._x = x
-        self._dx = None                          # no predictor step across a local re-solve
-        if t is not None:
-            self._t = (self._t[1], wall.finite_number("t", t))
+        if it > 0:                               # a change GMRES measured (as in a global solve)
+            self._new_step(S, xS - x_start, xS, alpha, dx_prev)
+        elif self._dx is not None:               # it took its start: nothing measured to extrapolate
+            self._dx[S] = 0.0
+            if not np.any(self._dx):
+                self._dx = None
+        self._solved(S, t)
         CS = np.zeros((S.size, nc))
         CS[:, 0] = self.c00[S]
         CS[:, 1:] = xS
@@ -639,7 +677,7 @@ class Solver:
              translate.legendre_norms(Q), B, self.part.mine(N) if rows is None else rows)
         return self.part.gather(B[:N]) if rows is None else B[:N]
 
-    def _solve_m2l(self, centers, external_field, alpha=0.0, use_step=False):
+    def _solve_m2l(self, centers, external_field, alpha, use_step=False):
         g = self.grid
         N, nc, L = self.N, g.ncoef, self.L
         dx_prev = self._dx                   # the predictor's step (alpha = 0: none)
@@ -698,8 +736,8 @@ class Solver:
             else:
                 x = np.array(self._x, float).reshape(N, nc - 1)
                 x_start = x.copy()               # the predictor's next step is x - x_start
-                if alpha and use_step:
-                    x = x + alpha * dx_prev
+                if use_step and np.any(alpha):
+                    x = x + alpha[:, None] * dx_prev
                 Bf = local(coeffs(x, True), L + 1, field_tol)
 
             x, Bf, it, res = _inexact_krylov(
@@ -713,13 +751,10 @@ class Solver:
             Bf = self._local_monopoles(centers, L + 1, field_tol, tree)  # sigma_b = 0: monopoles only
         self._dx = None
         if x_start is not None and it > 0:    # a change GMRES measured (none when it took the start)
-            dx = x - x_start
-            if alpha:                         # would the step have helped? (decides the next one)
-                self._predict_ok = bool(np.linalg.norm(dx - alpha * dx_prev) < np.linalg.norm(dx))
             # a change at the tolerance's own level is the last solve's error, not motion:
             # extrapolated, it would be fed back from solve to solve
-            if np.linalg.norm(dx) > PREDICT_MIN * self.tol * np.linalg.norm(x):
-                self._dx = dx
+            self._x = x
+            self._new_step(slice(None), x - x_start, x, alpha, dx_prev)
         self._x = x.copy()
         C = coeffs(x, True)
         return self._postprocess_m2l(centers, X, C, Bf, eext, it, res)
