@@ -426,8 +426,8 @@ class Solver:
         """The warm start of the next solve (arrays; empty before the first solve): the last
         solution ``x``, its change ``dx`` for the predictor, the last two solve times ``t``
         (NaN: not given).  :meth:`set_warm_state` restores it (restarts resume to the bit)."""
-        def arr(a):
-            return np.zeros(0) if a is None else np.asarray(a, float)
+        def arr(a):                          # copies: the step is updated in place by later solves
+            return np.zeros(0) if a is None else np.array(a, float)
         return {"x": arr(self._x), "dx": arr(self._dx),
                 "t": self._ts.ravel().copy(),
                 "ok": np.array([self._predict_ok])}
@@ -470,11 +470,15 @@ class Solver:
 
     def _new_step(self, S, dx, x, alpha, dx_prev):
         """After a solve of spheres S that moved their densities by dx from the (unpredicted)
-        start to x: dx becomes their next step where GMRES measured a change above the solve's
-        own error (else none); the check of whether the step taken (alpha dx_prev) helped."""
-        if dx_prev is not None and np.any(alpha[:, None] * dx_prev):
-            self._predict_ok = bool(np.linalg.norm(dx - alpha[:, None] * dx_prev) < np.linalg.norm(dx))
-        big = np.linalg.norm(dx) > PREDICT_MIN * self.tol * np.linalg.norm(x)
+        start to x (dx None: nothing measured, it took its start or started cold): dx becomes
+        their next step where it is above the solve's own error, PREDICT_MIN tol |x| (a change at
+        the tolerance's level, extrapolated, would be fed back from solve to solve), else they
+        have none; and the check of whether the step taken (alpha dx_prev) helped."""
+        big = False
+        if dx is not None:
+            if dx_prev is not None and np.any(alpha[:, None] * dx_prev):
+                self._predict_ok = bool(np.linalg.norm(dx - alpha[:, None] * dx_prev) < np.linalg.norm(dx))
+            big = np.linalg.norm(dx) > PREDICT_MIN * self.tol * np.linalg.norm(x)
         if self._dx is None:
             if not big:
                 return
@@ -586,12 +590,7 @@ class Solver:
         self._check_converged(res, it, f" (local re-solve of {S.size} spheres)")
         x[S] = xS
         self._x = x
-        if it > 0:                               # a change GMRES measured (as in a global solve)
-            self._new_step(S, xS - x_start, xS, alpha, dx_prev)
-        elif self._dx is not None:               # it took its start: nothing measured to extrapolate
-            self._dx[S] = 0.0
-            if not np.any(self._dx):
-                self._dx = None
+        self._new_step(S, xS - x_start if it > 0 else None, xS, alpha, dx_prev)
         self._solved(S, t)
         CS = np.zeros((S.size, nc))
         CS[:, 0] = self.c00[S]
@@ -749,12 +748,8 @@ class Solver:
             x, it, res = np.zeros((N, nc - 1)), 0, 0.0
             x_start = None
             Bf = self._local_monopoles(centers, L + 1, field_tol, tree)  # sigma_b = 0: monopoles only
-        self._dx = None
-        if x_start is not None and it > 0:    # a change GMRES measured (none when it took the start)
-            # a change at the tolerance's own level is the last solve's error, not motion:
-            # extrapolated, it would be fed back from solve to solve
-            self._x = x
-            self._new_step(slice(None), x - x_start, x, alpha, dx_prev)
+        measured = x_start is not None and it > 0      # a change GMRES measured (none when it took the start)
+        self._new_step(slice(None), x - x_start if measured else None, x, alpha, dx_prev)
         self._x = x.copy()
         C = coeffs(x, True)
         return self._postprocess_m2l(centers, X, C, Bf, eext, it, res)
