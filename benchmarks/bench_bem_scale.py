@@ -66,9 +66,7 @@ if pairs and N >= 200:
         B = fmm.m2l_local_fmm(x, S.radii, C, L, L + 1, 1e-5, tree)
     else:
         B = np.empty_like(Bp)
-        spheretree.m2l_local_tree(x, S.radii, C, L, L + 1, np.log(1e-5), spheretree.acceptance(L, 1e-5),
-                                  tree.z, tree.R, tree.perm, tree.first, tree.count, tree.child0,
-                                  tree.nchild, *tabs, spheretree.m2m_table(L), B, np.arange(N))
+        spheretree.local_expansions(x, S.radii, C, L, L + 1, 1e-5, tree, B, np.arange(N))
     out["error_vs_pairs"] = float(np.abs(B - Bp).max() / np.abs(Bp).max())
 print(json.dumps(out))
 """

@@ -58,30 +58,44 @@ def test_tree_cells_partition_and_enclose_the_spheres(agglomerate200):
     assert t.count[0] == len(c) and np.all(t.R[t.child0[0]:t.child0[0] + t.nchild[0]] <= t.R[0])
 
 
-def test_tree_far_field_equals_pair_by_pair(agglomerate200):
+@pytest.mark.parametrize("Ls", [13, 5, 2])
+def test_tree_far_field_equals_pair_by_pair(agglomerate200, Ls):
     """Local expansions of all other spheres on every sphere, 200 spheres, truncation
-    tolerance 1e-9: cells and pairs agree to 1e-8 of the largest coefficient."""
+    tolerance 1e-6 (theta 0.37: ~12 cells taken whole per target): cells and pairs agree
+    to the tolerance of the largest coefficient, for the full model (L = 13) and the truncated ones
+    (L = 5, 2), whose cells keep degree 13 (truncated at degree 2 a cell would only be taken at
+    theta 0.01: never)."""
     c, q = agglomerate200
     r = np.full(len(c), RP)
-    C = np.random.default_rng(4).standard_normal((len(c), (L + 1) ** 2)) * 1e-6
+    C = np.random.default_rng(4).standard_normal((len(c), (Ls + 1) ** 2)) * 1e-6
     t = spheretree.build_tree(c, r)
-    tabs = translate.sparse_tables(L)
-    Bp = np.empty((len(c), (L + 2) ** 2))
-    translate.m2l_local(c, r, C, L, L + 1, L, np.log(1e-9), *tabs, Bp, np.arange(len(c)))
+    Bp = np.empty((len(c), (Ls + 2) ** 2))
+    translate.m2l_local(c, r, C, Ls, Ls + 1, Ls, np.log(1e-12), *translate.sparse_tables(Ls), Bp, np.arange(len(c)))
     Bt = np.empty_like(Bp)
-    spheretree.m2l_local_tree(c, r, C, L, L + 1, np.log(1e-9), spheretree.acceptance(L, 1e-9), t.z, t.R,
-                              t.perm, t.first, t.count, t.child0, t.nchild, *tabs, spheretree.m2m_table(L), Bt, np.arange(len(c)))
-    assert np.abs(Bt - Bp).max() <= 1e-8 * np.abs(Bp).max()
-    assert spheretree.acceptance(L, 1e-9) ** (L + 1) == pytest.approx(1e-9)
+    spheretree.local_expansions(c, r, C, Ls, Ls + 1, 1e-6, t, Bt, np.arange(len(c)))
+    assert np.abs(Bt - Bp).max() <= 1e-6 * np.abs(Bp).max()          # measured 5e-8 (L = 13)
+    assert spheretree.cell_degree(Ls) == L
+    theta = spheretree.acceptance(spheretree.cell_degree(Ls), 1e-6)
+    assert theta ** (L + 1) == pytest.approx(1e-6)
+    nc = len(t.z)
+    idx, stack = np.empty(len(c) + nc, np.int64), np.empty(8 * nc + 8, np.int64)
+    taken = 0
+    for i in range(len(c)):
+        n = spheretree._sources(i, c[i], RP, len(c), t.z, t.R, t.perm, t.first, t.count, t.child0,
+                                t.nchild, theta, idx, stack)
+        taken += np.count_nonzero(idx[:n] >= len(c))
+    assert taken >= 5 * len(c)
 
 
-def test_solver_with_and_without_the_tree(agglomerate200):
-    """Default accuracy (392 nodes, tol 1e-4): forces agree to 1e-5 of max |F| (the
-    truncation tolerance of the evaluations is 1e-5; measured 1.9e-6 at N = 1000), energy to 1e-7."""
+@pytest.mark.parametrize("npatch", [392, 72])
+def test_solver_with_and_without_the_tree(agglomerate200, npatch):
+    """Default accuracy (392 nodes, tol 1e-4) and the L = 5 model (72 nodes, cells of degree
+    13): forces agree to 1e-5 of max |F| (the truncation tolerance of the evaluations is 1e-5;
+    measured 1.9e-6 at N = 1000), energy to 1e-7."""
     c, q = agglomerate200
     res = {}
     for tree_min in (10 ** 9, 2):
-        S = Solver([RP] * len(c), q, 10.0)
+        S = Solver([RP] * len(c), q, 10.0, n_patches=npatch)
         S.tree_min = tree_min
         res[tree_min] = S.solve(c)
     a, b = res[10 ** 9], res[2]

@@ -198,7 +198,7 @@ def _m2l_cells(sc, sr, S, N, z, R, m2l_ptr, m2l_src, L, Q, log_tol, Jp, Jc, Jv, 
         idx = np.empty(max(b - a, 1), np.int64)
         for t in range(a, b):
             idx[t - a] = N + m2l_src[t]
-        lanes.m2l_target(k, z[k], R[k], sc, sr, S, idx, b - a, L, Q, L, N, log_tol,
+        lanes.m2l_target(k, z[k], R[k], sc, sr, S, idx, b - a, L, L, Q, L, N, log_tol,
                          Jp, Jc, Jv, Tp, Tc, Tv, T, Loc)
 
 
@@ -234,7 +234,7 @@ def _targets(centers, radii, sc, sr, S, N, z, R, perm, first, count, near_ptr, n
                     if j != i:
                         idx[n] = j
                         n += 1
-        lanes.m2l_target(i, xi, ai, sc, sr, S, idx, n, L, Q, pcap, N, log_tol,
+        lanes.m2l_target(i, xi, ai, sc, sr, S, idx, n, L, L, Q, pcap, N, log_tol,
                          Jp, Jc, Jv, Tp, Tc, Tv, T, out)
         _l2l_add(Loc, A, R[A], xi[0] - z[A, 0], xi[1] - z[A, 1], xi[2] - z[A, 2], ai, Q,
                  Jp, Jc, Jv, Tp, Tc, Tv, V, out, i)

@@ -56,36 +56,39 @@ def _multiples_lanes(c, s, n, cm, sm):
 
 
 @njit(fastmath=True, cache=True)
-def _degrees(i, xi, ai, src_c, src_r, idx, nidx, L, Q, log_tol, p_out, q_out):
+def _degrees(i, xi, ai, src_c, src_r, idx, nidx, L, Lc, Q, pcap, nsph, log_tol, p_out, q_out):
     """The source and target degrees of every pair (i, idx[k]): those of
-    :func:`.translate._m2l_target` (source degree <= L, target <= Q)."""
+    :func:`.translate._m2l_target` (source degree <= min(pcap, L) for the spheres j < nsph,
+    <= Lc for the cells beyond; target <= Q)."""
     for t_ in range(nidx):
         j = idx[t_]
         d0 = xi[0] - src_c[j, 0]
         d1 = xi[1] - src_c[j, 1]
         d2 = xi[2] - src_c[j, 2]
         D = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        p, q = pair_degrees(ai, src_r[j], D, L, Q, L, log_tol)
+        p, q = pair_degrees(ai, src_r[j], D, L, Q, min(pcap, L) if j < nsph else Lc, log_tol)
         p_out[t_] = p
         q_out[t_] = q
 
 
 @njit(fastmath=True, cache=True)
-def m2l_target_lanes(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, log_tol, T, out):
+def m2l_target_lanes(i, xi, ai, src_c, src_r, A, idx, nidx, L, Lc, Q, pcap, nsph, log_tol, T, out):
     """out[i] = local coefficients (degree <= Q, scale ai) at the target centre xi of the
-    sources idx[:nidx]' exterior series A (degree <= L; spheres or cells, radius src_r), as
-    :func:`.translate._m2l_target` with pcap = L; Q <= LMAX_UNROLLED."""
+    sources idx[:nidx]' exterior series A (spheres j < nsph of degree <= min(pcap, L), cells
+    beyond of degree <= Lc; radius src_r), as :func:`.translate._m2l_target`; Lc, Q <= LMAX_UNROLLED."""
     ncQ = (Q + 1) * (Q + 1)
-    va = np.empty(ncQ * W)
-    vb = np.empty(ncQ * W)
-    tmp = np.empty(ncQ * W)
-    cm = np.empty((Q + 2) * W)
-    sm = np.empty((Q + 2) * W)
-    cbm = np.empty((Q + 2) * W)
-    sbm = np.empty((Q + 2) * W)
-    pw = np.empty((Q + 2) * W)
-    ap = np.empty((Q + 2) * W)
-    an = np.empty((Q + 2) * W)
+    lmax = max(Lc, Q)
+    nc = (lmax + 1) * (lmax + 1)
+    va = np.empty(nc * W)
+    vb = np.empty(nc * W)
+    tmp = np.empty(nc * W)
+    cm = np.empty((lmax + 2) * W)
+    sm = np.empty((lmax + 2) * W)
+    cbm = np.empty((lmax + 2) * W)
+    sbm = np.empty((lmax + 2) * W)
+    pw = np.empty((lmax + 2) * W)
+    ap = np.empty((lmax + 2) * W)
+    an = np.empty((lmax + 2) * W)
     ca = np.empty(W)
     sa = np.empty(W)
     cb = np.empty(W)
@@ -98,7 +101,7 @@ def m2l_target_lanes(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, log_tol, T, ou
     acc = np.zeros(ncQ)
     pd = np.empty(nidx, np.int64)
     qd = np.empty(nidx, np.int64)
-    _degrees(i, xi, ai, src_c, src_r, idx, nidx, L, Q, log_tol, pd, qd)
+    _degrees(i, xi, ai, src_c, src_r, idx, nidx, L, Lc, Q, pcap, nsph, log_tol, pd, qd)
     order = np.argsort(-(pd * (Q + 2) + qd))        # by degree: a group's lanes alike
     for g0 in range(0, nidx, W):
         p = 0
@@ -126,12 +129,18 @@ def m2l_target_lanes(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, log_tol, T, ou
             sb[q] = rho / D
             tj[q] = src_r[j] / D
             ti[q] = ai / D
-        # the lanes' source vectors (a lane's own degree may be below the group's p)
+        # the lanes' source vectors (a lane's own degree may be below the group's p; a
+        # sphere's series ends at pcap)
         for q in range(W):
             t_ = order[min(g0 + q, nidx - 1)]
             j = idx[t_]
-            for kk in range((p + 1) * (p + 1)):
+            nj = (p + 1) * (p + 1)
+            if j < nsph and min(pcap, L) < p:
+                nj = (min(pcap, L) + 1) * (min(pcap, L) + 1)
+            for kk in range(nj):
                 va[kk * W + q] = A[j, kk]
+            for kk in range(nj, (p + 1) * (p + 1)):
+                va[kk * W + q] = 0.0
         mx = max(p, qg)
         _multiples_lanes(ca, sa, mx, cm, sm)
         _multiples_lanes(cb, sb, mx, cbm, sbm)
@@ -191,15 +200,15 @@ def m2l_target_lanes(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, log_tol, T, ou
 
 
 @njit(fastmath=True, cache=True)
-def m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, pcap, nsph, log_tol, Jp, Jc, Jv, Tp, Tc, Tv,
-               T, out):
+def m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Lc, Q, pcap, nsph, log_tol, Jp, Jc, Jv, Tp, Tc,
+               Tv, T, out):
     """:func:`.translate._m2l_target`'s sum (same arguments), four sources at a time where
-    every source's degree cap is L and the rotations are written out to Q; else pair by pair.
+    the rotations are written out to the source and target degrees; else pair by pair.
     The treecode's and the FMM's near fields and cell-to-cell translations go through here."""
-    if pcap == L and Q <= LMAX_UNROLLED:
-        m2l_target_lanes(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, log_tol, T, out)
+    if max(Lc, Q) <= LMAX_UNROLLED:
+        m2l_target_lanes(i, xi, ai, src_c, src_r, A, idx, nidx, L, Lc, Q, pcap, nsph, log_tol, T, out)
     else:
-        _m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, pcap, nsph, log_tol, Jp, Jc, Jv, Tp, Tc, Tv,
+        _m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Lc, Q, pcap, nsph, log_tol, Jp, Jc, Jv, Tp, Tc, Tv,
                     T, out)
 
 
@@ -211,7 +220,7 @@ def m2l_local_lanes(centers, radii, C, L, Q, log_tol, T, out, targets):
     A = exterior_coefficients(C, radii, L)
     for k in prange(nt):
         i = targets[interleaved(k, nt)]
-        m2l_target_lanes(i, centers[i], radii[i], centers, radii, A, _others(i, N), N - 1, L, Q, log_tol, T, out)
+        m2l_target_lanes(i, centers[i], radii[i], centers, radii, A, _others(i, N), N - 1, L, L, Q, L, N, log_tol, T, out)
 
 
 @njit(fastmath=True, cache=True)
@@ -220,7 +229,7 @@ def m2l_local_lanes_serial(centers, radii, C, L, Q, log_tol, T, out, targets):
     N = centers.shape[0]
     A = exterior_coefficients(C, radii, L)
     for i in targets:
-        m2l_target_lanes(i, centers[i], radii[i], centers, radii, A, _others(i, N), N - 1, L, Q, log_tol, T, out)
+        m2l_target_lanes(i, centers[i], radii[i], centers, radii, A, _others(i, N), N - 1, L, L, Q, L, N, log_tol, T, out)
 
 
 def usable(Q: int) -> bool:

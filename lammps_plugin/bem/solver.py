@@ -623,11 +623,7 @@ class Solver:
         mine = self.part.mine(N) if rows is None else rows
         gather = self.part.gather if rows is None else (lambda out: out)
         if tree is not None and (self._far() == "tree" or rows is not None):
-            t = tree
-            spheretree.m2l_local_tree(
-                sc, sr, C, self.L, Q, float(np.log(tol_f)),
-                spheretree.acceptance(self.L, tol_f), t.z, t.R, t.perm, t.first, t.count,
-                t.child0, t.nchild, *translate.sparse_tables(self.L), spheretree.m2m_table(self.L), B, mine)
+            spheretree.local_expansions(sc, sr, C, self.L, Q, tol_f, tree, B, mine)
             return gather(B[:N])
         if tree is not None:
             return fmm.m2l_local_fmm(sc, sr, C, self.L, Q, tol_f, tree,

@@ -4,7 +4,7 @@ The pair translations of :mod:`.translate` cost a fixed ~0.2 us per pair even at
 and at N = 1000 nine pairs in ten are far: all-pairs makes a 1000-sphere update scale as
 ~N^1.5.  Here the spheres are grouped into the cells of an octree (leaves of <= ``LEAF``
 spheres).  Each cell k carries the exterior series of all its spheres about its centre
-z_k, of degree L, scaled by its radius R_k = max_j (|c_j - z_k| + a_j):
+z_k, of degree L_c = max(L, ``CELL_DEGREE``), scaled by its radius R_k = max_j (|c_j - z_k| + a_j):
 
     p_k(X) = sum_lm M_klm (R_k/|X - z_k|)^(l+1) Y_lm,
 
@@ -17,9 +17,15 @@ rotate the shift s = c_old - z_new onto z (as the pair M2L does), shift axially,
 R_n^m = r^n P_n^m e^(i m phi)/(n+m)!, N_lm the orthonormal Y_lm normalisation) and rotate
 back.  A target sphere i takes a whole cell as one source, through the same pair M2L, when
 R_k + a_i <= theta |c_i - z_k|; then R_k/(|c_i - z_k| - a_i) < theta and the cell series,
-truncated at L, is accurate to theta^(L+1) <= tol (theta = tol^(1/(L+1)), at most 0.7),
+truncated at L_c, is accurate to theta^(L_c+1) <= tol (theta = tol^(1/(L_c+1)), at most 0.7),
 the same relative truncation the pair translations use.  Spheres of cells that are not
 accepted, down to the leaves, are taken one by one.
+
+A cell's series has every degree, whatever its spheres' L: truncated at L it would only be
+accepted at theta = tol^(1/(L+1)), 0.15 for L = 5 and 0.02 for L = 2 at tol 1e-5, i.e.
+almost never (every pair taken one by one, costlier than without the tree).  So the cells
+keep degree 13 (theta 0.44 at 1e-5) for every model from L = 13 down; a cell's translation
+onto a low-degree target costs its source rotation, O(L_c^3), and little else.
 """
 from __future__ import annotations
 
@@ -38,6 +44,9 @@ from .treecode import _build_tree as _split
 LEAF = 8
 #: largest opening ratio (R_cell + a_i)/distance, whatever the tolerance
 THETA_MAX = 0.7
+#: lowest degree of the cell multipoles (npatch 392's L): a cell's series has every degree
+#: whatever its spheres' L, and its acceptance theta = tol^(1/(degree + 1)) falls with it
+CELL_DEGREE = 13
 
 
 @dataclass
@@ -194,19 +203,25 @@ def _sources(i, xi, ai, N, z, R, perm, first, count, child0, nchild, theta, idx,
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def m2l_local_tree(centers, radii, C, L, Q, log_tol, theta, z, R, perm, first, count, child0,
+def m2l_local_tree(centers, radii, C, L, Lc, Q, log_tol, theta, z, R, perm, first, count, child0,
                    nchild, Jp, Jc, Jv, Tp, Tc, Tv, T, W, out, targets):
-    """As :func:`.translate.m2l_local` (pcap = L; rows of ``targets``), far spheres grouped into cells."""
+    """As :func:`.translate.m2l_local` (pcap = L; rows of ``targets``), far spheres grouped into
+    cells of degree <= Lc >= L (the tables those of degree Lc)."""
     N = centers.shape[0]
     ncell = z.shape[0]
     A = translate.exterior_coefficients(C, radii, L)
+    nL = (L + 1) * (L + 1)
+    Ap = np.zeros((N, (Lc + 1) * (Lc + 1)))      # the spheres' series, zero beyond degree L
+    for j in range(N):
+        for t in range(nL):
+            Ap[j, t] = A[j, t]
     # an accepted cell is seen under R/(D - a_i) < theta: degree P meets the tolerance
-    P = L
+    P = Lc
     if theta < 1.0:
-        P = min(L, max(1, int(np.ceil(log_tol / np.log(theta))) - 1))
-    M = cell_multipoles(centers, radii, A, L, P, z, R, perm, first, count, child0, nchild,
+        P = min(Lc, max(1, int(np.ceil(log_tol / np.log(theta))) - 1))
+    M = cell_multipoles(centers, radii, Ap, Lc, P, z, R, perm, first, count, child0, nchild,
                         Jp, Jc, Jv, Tp, Tc, Tv, W)
-    S = np.concatenate((A, M))
+    S = np.concatenate((Ap, M))
     sc = np.concatenate((centers, z))
     sr = np.concatenate((radii, R))
     nt = targets.shape[0]
@@ -216,8 +231,25 @@ def m2l_local_tree(centers, radii, C, L, Q, log_tol, theta, z, R, perm, first, c
         stack = np.empty(8 * ncell + 8, np.int64)
         n = _sources(i, centers[i], radii[i], N, z, R, perm, first, count, child0, nchild, theta,
                      idx, stack)
-        lanes.m2l_target(i, centers[i], radii[i], sc, sr, S, idx, n, L, Q, L, N, log_tol,
+        lanes.m2l_target(i, centers[i], radii[i], sc, sr, S, idx, n, L, Lc, Q, L, N, log_tol,
                          Jp, Jc, Jv, Tp, Tc, Tv, T, out)
+
+
+def cell_degree(L: int) -> int:
+    """The degree of the cell multipoles for spheres of degree L: at least CELL_DEGREE."""
+    return max(int(L), CELL_DEGREE)
+
+
+def local_expansions(centers, radii, C, L, Q, tol, tree, out, targets) -> None:
+    """out[targets] = the local coefficients (degree Q) on each target sphere of every other
+    sphere's series C (degree L), far spheres through the cells of ``tree`` at truncation
+    tolerance ``tol`` (:func:`m2l_local_tree` with cells of :func:`cell_degree` (L) and their
+    :func:`acceptance`)."""
+    Lc = cell_degree(L)
+    t = tree
+    m2l_local_tree(centers, radii, np.ascontiguousarray(C, float), L, Lc, Q, float(np.log(tol)),
+                   acceptance(Lc, tol), t.z, t.R, t.perm, t.first, t.count, t.child0, t.nchild,
+                   *translate.sparse_tables(Lc), m2m_table(Lc), out, targets)
 
 
 def acceptance(L: int, tol: float) -> float:

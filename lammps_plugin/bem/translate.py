@@ -263,10 +263,11 @@ def _rot_jt(v, tmp, lmax, Tp, Tc, Tv):
 
 @njit(fastmath=True, inline="always")
 def pair_degrees(ai, aj, D, L, Q, cap, log_tol):
-    """(p, q): the source degree (<= min(L, cap)) and the target degree (<= Q) of a pair of
-    radii ai (target), aj (source) whose centres are D apart, from the convergence ratios
-    aj/(D - ai) and ai/(D - aj) and the truncation tolerance exp(log_tol)."""
-    p = min(L, cap)
+    """(p, q): the source degree (<= cap, the source's own: a sphere's <= L, a cell's) and the
+    target degree (<= Q; L the spheres' degree, Q = L or L + 1) of a pair of radii ai (target),
+    aj (source) whose centres are D apart, from the convergence ratios aj/(D - ai) and
+    ai/(D - aj) and the truncation tolerance exp(log_tol)."""
+    p = cap
     rp = aj / (D - ai)
     if rp < 1.0:
         need = int(np.ceil(log_tol / np.log(rp))) - 1
@@ -282,22 +283,24 @@ def pair_degrees(ai, aj, D, L, Q, cap, log_tol):
 
 
 @njit(fastmath=True, cache=True)
-def _m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, pcap, nsph, log_tol, Jp, Jc, Jv, Tp,
-                Tc, Tv, T, out):
+def _m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Lc, Q, pcap, nsph, log_tol, Jp, Jc, Jv,
+                Tp, Tc, Tv, T, out):
     """out[i] = local coefficients (degree <= Q, scale ai) at the target centre xi of the
     exterior series sum_lm A[j, lm] (src_r[j]/|X|)^(l+1) Y_lm about src_c[j], j in idx[:nidx]
-    (source degree <= pcap for the spheres j < nsph, <= L for the cells beyond)."""
+    (source degree <= min(pcap, L) for the spheres j < nsph, <= Lc for the cells beyond)."""
     ncQ = (Q + 1) * (Q + 1)
-    va = np.empty(ncQ)
-    vb = np.empty(ncQ)
-    tmp = np.empty(ncQ)
-    cm = np.empty(Q + 2)
-    sm = np.empty(Q + 2)
-    pw = np.empty(Q + 2)
-    cbm = np.empty(Q + 2)
-    ap = np.empty(Q + 2)
-    an = np.empty(Q + 2)
-    sbm = np.empty(Q + 2)
+    lmax = max(Lc, Q)
+    nc = (lmax + 1) * (lmax + 1)
+    va = np.empty(nc)
+    vb = np.empty(nc)
+    tmp = np.empty(nc)
+    cm = np.empty(lmax + 2)
+    sm = np.empty(lmax + 2)
+    pw = np.empty(lmax + 2)
+    cbm = np.empty(lmax + 2)
+    ap = np.empty(lmax + 2)
+    an = np.empty(lmax + 2)
+    sbm = np.empty(lmax + 2)
     acc = np.zeros(ncQ)
     for t_ in range(nidx):
         j = idx[t_]
@@ -307,7 +310,7 @@ def _m2l_target(i, xi, ai, src_c, src_r, A, idx, nidx, L, Q, pcap, nsph, log_tol
         d2 = xi[2] - src_c[j, 2]
         rho2 = d0 * d0 + d1 * d1
         D = np.sqrt(rho2 + d2 * d2)
-        p, q = pair_degrees(ai, aj, D, L, Q, pcap if j < nsph else L, log_tol)
+        p, q = pair_degrees(ai, aj, D, L, Q, min(pcap, L) if j < nsph else Lc, log_tol)
         mx = max(p, q)
         # angles: dhat = (sin b cos a, sin b sin a, cos b)
         rho = np.sqrt(rho2)
@@ -392,7 +395,7 @@ def m2l_local(centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T,
     for k in prange(nt):
         i = targets[interleaved(k, nt)]
         idx = _others(i, N)
-        _m2l_target(i, centers[i], radii[i], centers, radii, A, idx, N - 1, L, Q, pcap, N, log_tol,
+        _m2l_target(i, centers[i], radii[i], centers, radii, A, idx, N - 1, L, L, Q, pcap, N, log_tol,
                     Jp, Jc, Jv, Tp, Tc, Tv, T, out)
 
 
@@ -403,7 +406,7 @@ def m2l_local_serial(centers, radii, C, L, Q, pcap, log_tol, Jp, Jc, Jv, Tp, Tc,
     A = exterior_coefficients(C, radii, L)
     for i in targets:
         idx = _others(i, N)
-        _m2l_target(i, centers[i], radii[i], centers, radii, A, idx, N - 1, L, Q, pcap, N, log_tol,
+        _m2l_target(i, centers[i], radii[i], centers, radii, A, idx, N - 1, L, L, Q, pcap, N, log_tol,
                     Jp, Jc, Jv, Tp, Tc, Tv, T, out)
 
 
