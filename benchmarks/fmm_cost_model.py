@@ -13,8 +13,9 @@ choose; an interaction costs ~ 2 (max(p, q) + 1)^3 (the four rotations) + (min +
 leaves taken whole.  theta > tol^(1/(L+1)) = 0.44 would break the tolerance at degree L.
 
 ``--cell-degrees``: the treecode (bem/spheretree.py, leaves of 8) for the truncated polarization
-models L = 5 (72 nodes) and L = 2 (18 nodes) if the cells carried their series at a degree L_c > L
-(accepted at theta = tol^(1/(L_c+1))) instead of at L: per sphere, the sphere pairs and cells taken,
+models L = 5 (72 nodes) and L = 2 (18 nodes) with the cells' series at a degree L_c >= L (accepted at
+theta = tol^(1/(L_c+1)); the treecode uses L_c = spheretree.CELL_DEGREE = 13, measured times in
+docs/performance.md): per sphere, the sphere pairs and cells taken,
 and the cost in contact pairs of the full model, each interaction with a fixed 300 units on top
 (the ~0.2 us a pair translation costs even at degree 1, against ~5-7 us a contact pair).
 """
