@@ -10,7 +10,8 @@ agglomerate at rest per model, ``multipoles_rest.json``), ``adapt_check.csv`` (t
 rule against the fixed 40-step rule, ``adapt_check.json``), ``wall.csv`` and ``wall_field.csv``
 (the electrostatic wall, ``wall_study.json``, ``wall_field.json``), ``big_charged.csv`` (the
 1,000-primary agglomerate, neutral against κ_p = 1, ``big_charged.json``), ``big_kp10.csv`` (the same
-at κ_p = 10, ``big_kp10.json``), the N_agg(t) series in
+at κ_p = 10, ``big_kp10.json``), ``big_kp10_l5.csv`` (κ_p = 10 at L = 5 over the first 2 ms,
+``big_kp10_l5.json``), the N_agg(t) series in
 ``nagg/`` and the final contact forces in ``fn/``.  Writes ``tables.md`` and the figures
 (Figs. 6, 7a, 7b, 9, 11a, 11b and the multipole figures) into ``--out``; missing tables are
 skipped, so it runs on a study in progress (each table says how many runs it holds).
@@ -23,6 +24,7 @@ interval of its pairs.
 from __future__ import annotations
 
 import sys
+from functools import lru_cache
 from pathlib import Path
 
 import _bootstrap  # noqa: E402
@@ -439,7 +441,7 @@ def adapt_tables(rows) -> list[str]:
 
 #: the results tables a study folder may hold (each optional, at least one needed)
 TABLES = ("runs.csv", "multipoles.csv", "multipoles_r23.csv", "multipoles_rest.csv", "adapt_check.csv", "wall.csv",
-          "wall_field.csv", "big_charged.csv", "big_kp10.csv")
+          "wall_field.csv", "big_charged.csv", "big_kp10.csv", "big_kp10_l5.csv")
 
 
 WALLS = (("inert", "inert (the paper's)"), ("glass", "glass, κ_w = 5"), ("metal", "grounded metal"))
@@ -543,6 +545,55 @@ def big_tables(rows) -> list[str]:
     return lines
 
 
+#: the first 2 ms of the 1,000-primary impacts: (case, label), κ_p = 10 at L = 5 (``big_kp10_l5.json``)
+EARLY_CASES = (("neutral", "neutral"), ("kp1", "κ_p = 1 (charges, no polarization)"),
+               ("kp10_l5", "κ_p = 10, L = 5 (`npatch 72`)"))
+EARLY_T = ("500us", "1000us", "2000us")
+
+
+def big_early_tables(rows) -> list[str]:
+    """Big agglomerates over their first 2 ms (issue 22 part 5): N_agg(t) at 0.5, 1 and 2 ms and
+    Θ_fr at 2 ms, (N_agg(2 ms) − 1)/(N_p − 1), for neutral, κ_p = 1 and κ_p = 10 with the
+    polarization at L = 5 (``big_kp10_l5.json``, runs to 2 ms), with paired differences to the
+    neutral and to the κ_p = 1 run of the same impact point."""
+    if not any(r["case"] == "kp10_l5" for r in rows):
+        return []
+    for r in rows:
+        n = float(r["n_agg_t2000us"]) if r.get("n_agg_t2000us", "") not in ("", "nan") else np.nan
+        r["theta_fr_2ms"] = str((n - 1.0) / (_primaries(r["data"]) - 1.0))
+    lines = ["", f"## Big agglomerates, first 2 ms: neutral, κ_p = 1, κ_p = 10 ({len(rows)} runs)", "",
+             "inputs/sweeps/big_charged.json (neutral, κ_p = 1, the runs of the table above) and big_kp10_l5.json "
+             "(κ_p = 10 with the polarization truncated at L = 5, `npatch 72`, which reproduces the full model's "
+             "N_agg(t) and Θ_fr in the 50-primary impacts, [study.md](../study.md) part 4; `bem_adapt 3e-3`, "
+             "`bem_local 1`; run to 2 ms, where N_agg of the other two cases is within 2 fragments (0.2 m/s) and 1–6 % (0.5 m/s) "
+             "of its final value). Θ_fr(2 ms) = (N_agg(2 ms) − 1)/(N_p − 1); ± standard error over the impact points; "
+             "paired: the same impact point, `*` beyond the 95 % Student-t interval. The wall time is the whole "
+             "run's (2 ms for κ_p = 10, the full length for the others), on one of the 2 shared cores.", "",
+             "| v_im | case | runs | N_agg 0.5 / 1 / 2 ms | Θ_fr(2 ms) | paired vs neutral | paired vs κ_p = 1 | "
+             "wall time [s] |",
+             "|---|---|---|---|---|---|---|---|"]
+    for v in sorted({float(r["vim"]) for r in rows}):
+        at = [r for r in rows if float(r["vim"]) == v]
+        base = {c: [r for r in at if r["case"] == c] for c, _ in EARLY_CASES}
+        for case, label in EARLY_CASES:
+            sel = base[case]
+            if not sel:
+                continue
+            nagg = " / ".join(f"{mean_se(sel, 'n_agg_t' + t)[0]:.1f}" for t in EARLY_T)
+            vs = ["–" if case == b else paired_diff(sel, base[b], "theta_fr_2ms", digits=3) for b in ("neutral", "kp1")]
+            lines.append(f"| {v:g} | {label} | {len(sel)} | {nagg} | {fmt(*mean_se(sel, 'theta_fr_2ms'), 3)} | "
+                         f"{vs[0]} | {vs[1] if case == 'kp10_l5' else '–'} | {mean_se(sel, 'wall_time_s')[0]:.0f} |")
+    return lines
+
+
+@lru_cache(maxsize=None)
+def _primaries(data: str) -> int:
+    """N_p of a run: the atoms of its data file (a path relative to the repository root)."""
+    from lammps_plugin.agglomerate import read_data
+
+    return len(read_data(ROOT / data).radii)
+
+
 def check_study(out: Path) -> None:
     """Refuse, in one line each (AnalysisError), a ``--out`` that is no study folder: missing, a
     file, holding none of TABLES, a table that is not text, not a results table (no ``name`` and
@@ -631,6 +682,7 @@ def _tables(out: Path) -> list[str]:
     lines += adapt_tables(ok_rows(out / "adapt_check.csv"))
     lines += wall_tables(ok_rows(out / "wall.csv"), ok_rows(out / "wall_field.csv"))
     lines += big_tables(ok_rows(out / "big_charged.csv") + ok_rows(out / "big_kp10.csv"))
+    lines += big_early_tables(ok_rows(out / "big_charged.csv") + ok_rows(out / "big_kp10_l5.csv"))
     return lines
 
 
