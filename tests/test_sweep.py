@@ -276,6 +276,34 @@ def test_wall_table_pairs_runs_by_charges_and_impact_point(monkeypatch):
     assert "(6 runs of 54)" in text and "| 0.2 | grounded metal | 3 |" in text
 
 
+def test_big_early_table_takes_theta_at_2_ms_and_pairs_by_impact_point(monkeypatch):
+    """driver/study_report.py's 2 ms table of the big agglomerates: Θ_fr(2 ms) = (N_agg(2 ms) − 1)
+    /(N_p − 1) with N_p from the run's data file (1,000 primaries), differences taken between
+    runs of the same impact point; nothing without a κ_p = 10 run."""
+    import importlib.util
+
+    from conftest import ROOT
+
+    monkeypatch.syspath_prepend(str(ROOT / "driver"))
+    spec_ = importlib.util.spec_from_file_location("study_report", ROOT / "driver" / "study_report.py")
+    sr = importlib.util.module_from_spec(spec_)
+    spec_.loader.exec_module(sr)
+
+    def row(case, rot, n2):
+        return {"case": case, "vim": "0.2", "charge_seed": "1", "rot": str(rot), "n_agg_t500us": "80",
+                "n_agg_t1000us": "60", "n_agg_t2000us": str(n2), "wall_time_s": "900",
+                "data": "inputs/agglomerates/agglomerate_np1000_seed1.data"}
+
+    rows = [row("neutral", 0, 51), row("neutral", 1, 41), row("kp1", 0, 61), row("kp1", 1, 41),
+            row("kp10_l5", 0, 21), row("kp10_l5", 1, 31), row("kp10_l5", 2, 99)]
+    assert sr.big_early_tables([r for r in rows if r["case"] != "kp10_l5"]) == []
+    text = "\n".join(sr.big_early_tables(rows))
+    # kp10 against neutral, pairs (rot 0, 1): -30/999 and -10/999 -> -0.020 +- 0.010; rot 2 unpaired
+    assert "| 0.2 | κ_p = 10, L = 5 (`npatch 72`) | 3 | 80.0 / 60.0 / 50.3 | 0.049 ± 0.025 | -0.020 ± 0.010 (2) | " \
+           "-0.025 ± 0.015 (2) |" in text
+    assert "| 0.2 | neutral | 2 | 80.0 / 60.0 / 46.0 | 0.045 ± 0.005 | – | – |" in text
+
+
 def _numba_threads():
     import numba
     return numba.get_num_threads()
