@@ -558,9 +558,11 @@ def big_early_tables(rows) -> list[str]:
     neutral and to the κ_p = 1 run of the same impact point."""
     if not any(r["case"] == "kp10_l5" for r in rows):
         return []
-    for r in rows:
+    def with_theta(r):
         n = float(r["n_agg_t2000us"]) if r.get("n_agg_t2000us", "") not in ("", "nan") else np.nan
-        r["theta_fr_2ms"] = str((n - 1.0) / (_primaries(r["data"]) - 1.0))
+        return {**r, "theta_fr_2ms": str((n - 1.0) / (_primaries(r["data"]) - 1.0))}
+
+    rows = [with_theta(r) for r in rows]   # copies: the caller's rows stay as read
     lines = ["", f"## Big agglomerates, first 2 ms: neutral, κ_p = 1, κ_p = 10 ({len(rows)} runs)", "",
              "inputs/sweeps/big_charged.json (neutral, κ_p = 1, the runs of the table above) and big_kp10_l5.json "
              "(κ_p = 10 with the polarization truncated at L = 5, `npatch 72`, which reproduces the full model's "
@@ -597,7 +599,8 @@ def _primaries(data: str) -> int:
 def check_study(out: Path) -> None:
     """Refuse, in one line each (AnalysisError), a ``--out`` that is no study folder: missing, a
     file, holding none of TABLES, a table that is not text, not a results table (no ``name`` and
-    ``status`` columns) or cut off (a row with fewer fields than the header), or a folder that
+    ``status`` columns) or cut off (a row with fewer fields than the header, or a last row
+    without its line end: the sweeps' writer ends every row), or a folder that
     cannot be written (tables.md and the figures go there)."""
     import csv
 
@@ -617,7 +620,8 @@ def check_study(out: Path) -> None:
         path = out / t
         try:
             with open(path, newline="", encoding="utf-8") as fh:
-                rows = list(csv.reader(fh))
+                text = fh.read()
+            rows = list(csv.reader(text.splitlines(keepends=True)))
         except UnicodeDecodeError:
             raise AnalysisError(path, "is not a text CSV file", "restore the table the sweep wrote") from None
         except (OSError, csv.Error) as exc:
@@ -628,6 +632,9 @@ def check_study(out: Path) -> None:
         if "name" not in head or "status" not in head:
             raise AnalysisError(path, "is not a results table of the sweeps (no name and status columns)",
                                 "restore the table the sweep wrote, or remove it")
+        if not text.endswith("\n"):
+            raise AnalysisError(path, f"does not end its last row (row {len(rows)}) with a line end: the table is cut "
+                                "off", "restore the table the sweep wrote (or rerun its sweep)")
         for k, r in enumerate(rows[1:], start=2):
             if r and len(r) != len(head):
                 raise AnalysisError(path, f"row {k} has {len(r)} fields, the header {len(head)}: the table is cut "

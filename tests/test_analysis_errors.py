@@ -323,20 +323,28 @@ def _study(base, name, tables):
     ("a file", "study: is a file, not a folder"),
     ("empty", "study: holds none of the study's tables (runs.csv, "),
     ("not a table", "runs.csv: is not a results table of the sweeps (no name and status columns)"),
-    ("cut", "the table is cut off or damaged"),
+    ("cut", "the table is cut off"),
+    ("cut in its last field", "does not end its last row (row "),
+    ("a short row", "has 2 fields, the header "),
 ])
 def test_study_report(base, case, text):
     """The study report reads a study folder's tables (never docs/study here: it would rewrite it).
     Before: a traceback (missing folder, cut table) or a tables.md of nothing (empty folder, a
-    file that is no table)."""
+    file that is no table). A table cut inside its last field has every field, but not the line end
+    the sweeps' writer ends each row with."""
     real = (ROOT / "docs" / "study" / "adapt_check.csv").read_text()
+    short = real.splitlines(keepends=True)
+    short = "".join(short[:2] + ["a,b\n"] + short[2:])
     if case == "a file":
         (base / "study").write_text("x")
     out = {"missing": base / "study", "a file": base / "study",
            "empty": _study(base, "study", {}) if case == "empty" else None,
            "not a table": _study(base, "study", {"runs.csv": "this is not\x00 a table\n"}) if case == "not a table"
            else None,
-           "cut": _study(base, "study", {"adapt_check.csv": real[: len(real) // 2]}) if case == "cut" else None}[case]
+           "cut": _study(base, "study", {"adapt_check.csv": real[: len(real) // 2]}) if case == "cut" else None,
+           "cut in its last field": _study(base, "study", {"adapt_check.csv": real.rstrip()[:-1]})
+           if case == "cut in its last field" else None,
+           "a short row": _study(base, "study", {"adapt_check.csv": short}) if case == "a short row" else None}[case]
     one_error(cli("study_report", "--out", out), text)
     assert not (base / "study" / "tables.md").exists()
 

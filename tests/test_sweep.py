@@ -302,6 +302,7 @@ def test_big_early_table_takes_theta_at_2_ms_and_pairs_by_impact_point(monkeypat
     assert "| 0.2 | κ_p = 10, L = 5 (`npatch 72`) | 3 | 80.0 / 60.0 / 50.3 | 0.049 ± 0.025 | -0.020 ± 0.010 (2) | " \
            "-0.025 ± 0.015 (2) |" in text
     assert "| 0.2 | neutral | 2 | 80.0 / 60.0 / 46.0 | 0.045 ± 0.005 | – | – |" in text
+    assert all("theta_fr_2ms" not in r for r in rows)   # the caller's rows are left as given
 
 
 def _numba_threads():
