@@ -2,10 +2,11 @@
 """BEM cost against the number of spheres: the FMM against the treecode (prints a table).
 
     python3 benchmarks/bench_bem_scale.py [--sizes 50,1000,4000,10000] [--far-field fmm,tree]
-                                          [--updates 2] [--pairs-up-to 4000] [--csv FILE]
+                                          [--updates 2] [--pairs-up-to 4000] [--npatch 392] [--csv FILE]
 
 Workload: ``packed_ball(N)`` (lammps_plugin/bem/testing.py: jittered fcc ball, every sphere
-with ~12 neighbours 0.06-0.26 r_p apart), r_p = 10 um, kappa_p = 10, 392 nodes, tol 1e-4,
+with ~12 neighbours 0.06-0.26 r_p apart), r_p = 10 um, kappa_p = 10, ``--npatch`` nodes (392:
+the full model, L = 13; 72: L = 5; 18: L = 2), tol 1e-4,
 Eq. 23 charges (sigma0 5e-6 C/m^2, seed 1).  Each (N, far field) runs in a fresh
 subprocess: one cold solve, then ``--updates`` warm updates, each after every sphere moved
 by a normal random 0.35 % r_p per coordinate from the packing (the motion between two
@@ -40,11 +41,11 @@ warnings.simplefilter("ignore")
 from lammps_plugin.bem import Solver, spheretree, translate, fmm
 from lammps_plugin.bem.testing import packed_ball
 from lammps_plugin.charges import exponential_surface_charges, net_charges
-N, ff, updates, pairs = {n}, {ff!r}, {updates}, {pairs}
+N, ff, updates, pairs, npatch = {n}, {ff!r}, {updates}, {pairs}, {npatch}
 RP = 10e-6
 x = packed_ball(N, RP, seed=1)
 q = net_charges(exponential_surface_charges(N, 5e-6, 1), RP)
-S = Solver(np.full(N, RP), q, 10.0, n_patches=392, tol=1e-4, far_field=ff)
+S = Solver(np.full(N, RP), q, 10.0, n_patches=npatch, tol=1e-4, far_field=ff)
 t = time.perf_counter(); r = S.solve(x); cold = time.perf_counter() - t
 rng = np.random.default_rng(3)
 warm, its = [], []
@@ -88,6 +89,8 @@ def main(argv=None):
     p.add_argument("--far-field", default="fmm,tree")
     p.add_argument("--updates", type=int, default=2)
     p.add_argument("--pairs-up-to", type=int, default=4000)
+    p.add_argument("--npatch", type=int, default=392, choices=(392, 72, 18),
+                   help="nodes per sphere: the polarization model (392: L = 13, 72: L = 5, 18: L = 2)")
     p.add_argument("--csv", default=None, help="also write the rows to this (new) file")
     a = p.parse_args(argv)
 
@@ -106,13 +109,14 @@ def main(argv=None):
     if a.csv and Path(a.csv).exists():
         p.error(f"argument --csv: {a.csv} exists; allowed: a new file name (nothing is overwritten)")
     rows = []
+    print(f"{a.npatch} nodes (L = {{392: 13, 72: 5, 18: 2}}[a.npatch]), kappa_p = 10, tol 1e-4")
     print("| N | far field | cold solve [s] | warm update [s] | per sphere [ms] | GMRES it. | peak RSS [GB] | error vs pairs |")
     print("|---|---|---|---|---|---|---|---|")
     try:
         for n in sizes:
             for ff in (fields if n >= 200 else fields[:1]):
                 code = CHILD.format(root=str(ROOT), n=n, ff=ff, updates=a.updates,
-                                    pairs=int(n <= a.pairs_up_to))
+                                    pairs=int(n <= a.pairs_up_to), npatch=a.npatch)
                 res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                                      env=dict(os.environ))
                 if res.returncode != 0:

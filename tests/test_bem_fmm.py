@@ -29,10 +29,15 @@ def test_local_shift_is_exact(shift):
     B = rng.standard_normal((1, (Q + 1) ** 2))
     s = np.array(shift)
     out = np.zeros_like(B)
-    fmm._l2l_add(B, 0, 1.0, *s, 0.3, Q, *translate.sparse_tables(L)[:6], fmm.l2l_table(Q), out, 0)
+    fmm._l2l_add(B, 0, 1.0, *s, 0.3, Q, Q, *translate.sparse_tables(L)[:6], fmm.l2l_table(Q), out, 0)
     X = s + 0.3 * rng.uniform(-1, 1, (200, 3))
     ref = _local_series(B[0], np.zeros(3), 1.0, X, Q)
     assert np.abs(_local_series(out[0], s, 0.3, X, Q) - ref).max() <= 1e-12 * np.abs(ref).max()
+    # into a sphere of lower degree Qd: the same shifted series, cut after degree Qd
+    for Qd in (6, 3, 0):
+        low = np.zeros((1, (Qd + 1) ** 2))
+        fmm._l2l_add(B, 0, 1.0, *s, 0.3, Q, Qd, *translate.sparse_tables(L)[:6], fmm.l2l_table(Q), low, 0)
+        assert np.abs(low[0] - out[0, :(Qd + 1) ** 2]).max() <= 1e-12 * np.abs(out).max()
 
 
 @pytest.fixture(scope="module")
@@ -84,6 +89,29 @@ def test_fmm_equals_pair_by_pair(ball, tol, bound):
     assert np.abs(Bf - Bp).max() <= bound * np.abs(Bp).max()
 
 
+@pytest.mark.parametrize("Ls", [5, 2])
+def test_fmm_of_low_degree_spheres_keeps_degree_13_cells(ball, Ls):
+    """Spheres of degree 5 and 2 (``npatch 72`` and 18): the cells keep degree 13 and its
+    acceptance (0.37 at 1e-6; truncated at L they would take theta 0.10 and 0.01, and every pair
+    of this 600-sphere ball would be near), the FMM still within the tolerance of the pair-by-pair
+    sum (degree L + 1 on every sphere; measured 3.7e-8 and 3.5e-9), a third of the pairs through
+    cells (0.66 N^2 near)."""
+    c, _ = ball
+    r = np.full(len(c), RP)
+    tol = 1e-6
+    C = np.random.default_rng(5).standard_normal((len(c), (Ls + 1) ** 2)) * 1e-6
+    Bp = np.empty((len(c), (Ls + 2) ** 2))
+    translate.m2l_local(c, r, C, Ls, Ls + 1, Ls, np.log(tol), *translate.sparse_tables(Ls), Bp, np.arange(len(c)))
+    t = spheretree.build_tree(c, r)
+    li = fmm.interaction_lists(t, fmm.list_acceptance(Ls, tol))
+    assert li.theta == pytest.approx(spheretree.acceptance(13, fmm.list_tolerance(tol)))
+    Bf = fmm.m2l_local_fmm(c, r, C, Ls, Ls + 1, tol, t, li)
+    assert np.abs(Bf - Bp).max() <= tol * np.abs(Bp).max()
+    near = sum(t.count[A] * t.count[B] for A in range(len(t.z))
+               for B in li.near_src[li.near_ptr[A]:li.near_ptr[A + 1]])
+    assert near < 0.75 * len(c) ** 2
+
+
 def test_fmm_monopoles_equal_the_addition_theorem(ball):
     """The right-hand side's monopole field (sources of degree 0 through the same FMM) against
     translate.monopole_local's all-pairs addition theorem, tolerance 1e-6."""
@@ -97,14 +125,15 @@ def test_fmm_monopoles_equal_the_addition_theorem(ball):
     assert np.abs(Bf - Bm).max() <= 1e-6 * np.abs(Bm).max()
 
 
-def test_solver_fmm_tree_and_pairs_agree(ball):
-    """Default accuracy (392 nodes, tol 1e-4), 600 packed spheres: FMM and treecode forces
-    within 1e-5 of max |F| of the pair-by-pair solve (the evaluations' truncation tolerance),
-    energies within 1e-7."""
+@pytest.mark.parametrize("npatch", [392, 72])
+def test_solver_fmm_tree_and_pairs_agree(ball, npatch):
+    """Default accuracy (392 nodes, tol 1e-4; and the L = 5 model), 600 packed spheres: FMM and
+    treecode forces within 1e-5 of max |F| of the pair-by-pair solve (the evaluations'
+    truncation tolerance), energies within 1e-7."""
     c, q = ball
     res = {}
     for name, far_field, tree_min in (("pairs", "fmm", 10 ** 9), ("fmm", "fmm", 2), ("tree", "tree", 2)):
-        S = Solver([RP] * len(c), q, 10.0, far_field=far_field)
+        S = Solver([RP] * len(c), q, 10.0, n_patches=npatch, far_field=far_field)
         S.tree_min = tree_min
         res[name] = S.solve(c)
     Fm = np.abs(res["pairs"].forces).max()

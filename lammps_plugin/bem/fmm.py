@@ -1,13 +1,17 @@
 """A fast multipole method for the far field of many spheres (O(N) per evaluation).
 
 The octree, the spheres' exterior series and the cells' multipoles are those of
-:mod:`.spheretree` (upward pass, M2M).  What this module adds is the rest of an FMM:
+:mod:`.spheretree` (upward pass, M2M), the cells of degree L_c = ``spheretree.cell_degree(L)``
+(at least 13) whatever the spheres' degree L: a cell's series has every degree, and truncated
+at L = 5 it would only be accepted at theta = 0.15 (tol 1e-5), every pair near.  The cells'
+local expansions are of degree Q_c = Q + L_c - L (the spheres' offset Q - L), and the last
+L2L, leaf -> sphere, keeps the sphere's Q.  What this module adds is the rest of an FMM:
 
 * a dual-tree traversal (Dehnen 2002; the partition of all (target, source) sphere pairs
   into pairs of cells): a target cell A and a source cell B interact through their
   expansions when
 
-      R_A + R_B <= theta |z_A - z_B|,      theta = tol^(1/(L+1)) (<= 0.7),
+      R_A + R_B <= theta |z_A - z_B|,      theta = tol^(1/(L_c+1)) (<= 0.7),
 
   the same acceptance as a sphere's in the treecode, with the target cell in the place
   of the target sphere; otherwise the larger cell is split, and two leaves that fail it
@@ -24,7 +28,8 @@ The octree, the spheres' exterior series and the cells' multipoles are those of
       B'_lm = sum_{n=l..Q} binom(n+|m|, l+|m|) (N_n|m| / N_l|m|) (rho'/rho)^l (t/rho)^(n-l) B_nm,
 
   exact for a series of degree <= Q (a shifted polynomial keeps its degree), so the
-  downward pass adds no error;
+  downward pass adds no error; into a sphere the sum keeps l <= Q of the cell's n <= Q_c
+  (the degrees l > Q of a polynomial of degree Q_c, dropped as the pair M2L drops them);
 * the near field, as the treecode does it: for each target sphere and each near leaf,
   the leaf whole (when R_leaf + a_i <= theta |c_i - z_leaf|) or its spheres pair by pair.
 
@@ -59,12 +64,13 @@ def l2l_table(Q: int) -> np.ndarray:
 
 
 @njit(fastmath=True, cache=True)
-def _l2l_add(src, k, rho, s0, s1, s2, rho_new, Q, Jp, Jc, Jv, Tp, Tc, Tv, V, dst, kd):
-    """dst[kd] += the local series src[k] (scale rho, centre z) re-expanded about z + s with
-    scale rho_new, degrees <= Q (exact)."""
+def _l2l_add(src, k, rho, s0, s1, s2, rho_new, Q, Qd, Jp, Jc, Jv, Tp, Tc, Tv, V, dst, kd):
+    """dst[kd] += the local series src[k] (degrees <= Q, scale rho, centre z) re-expanded about
+    z + s with scale rho_new, degrees <= Qd <= Q (exact for Qd = Q; V = l2l_table(Q))."""
     nc = (Q + 1) * (Q + 1)
+    ncd = (Qd + 1) * (Qd + 1)
     va = np.empty(nc)
-    vb = np.empty(nc)
+    vb = np.empty(ncd)
     tmp = np.empty(nc)
     cm = np.empty(Q + 1)
     sm = np.empty(Q + 1)
@@ -82,8 +88,8 @@ def _l2l_add(src, k, rho, s0, s1, s2, rho_new, Q, Jp, Jc, Jv, Tp, Tc, Tv, V, dst
     for n in range(1, Q + 1):
         pt[n] = pt[n - 1] * (D / rho)
         pr[n] = pr[n - 1] * (rho_new / rho)
-    for m in range(Q + 1):
-        for l in range(m, Q + 1):
+    for m in range(Qd + 1):
+        for l in range(m, Qd + 1):
             sp = 0.0
             sn = 0.0
             for n in range(l, Q + 1):
@@ -94,8 +100,8 @@ def _l2l_add(src, k, rho, s0, s1, s2, rho_new, Q, Jp, Jc, Jv, Tp, Tc, Tv, V, dst
             if m > 0:
                 vb[l * l + l - m] = pr[l] * sn
     if D > 0.0:
-        from_axis(vb, Q, cm, sm, cbm, sbm, tmp, Jp, Jc, Jv, Tp, Tc, Tv)
-    for t in range(nc):
+        from_axis(vb, Qd, cm, sm, cbm, sbm, tmp, Jp, Jc, Jv, Tp, Tc, Tv)
+    for t in range(ncd):
         dst[kd, t] += vb[t]
 
 
@@ -191,14 +197,15 @@ def interaction_lists(tree: spheretree.SphereTree, theta: float) -> InteractionL
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def _m2l_cells(sc, sr, S, N, z, R, m2l_ptr, m2l_src, L, Q, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T, Loc, cells):
+def _m2l_cells(sc, sr, S, N, z, R, m2l_ptr, m2l_src, Lc, Qc, log_tol, Jp, Jc, Jv, Tp, Tc, Tv, T, Loc, cells):
+    """Loc[k] (degree Qc) = the M2L of every cell of k's list (degree Lc), for k in ``cells``."""
     for t_ in prange(cells.shape[0]):
         k = cells[t_]
         a, b = m2l_ptr[k], m2l_ptr[k + 1]
         idx = np.empty(max(b - a, 1), np.int64)
         for t in range(a, b):
             idx[t - a] = N + m2l_src[t]
-        lanes.m2l_target(k, z[k], R[k], sc, sr, S, idx, b - a, L, L, Q, L, N, log_tol,
+        lanes.m2l_target(k, z[k], R[k], sc, sr, S, idx, b - a, Lc, Lc, Qc, Lc, N, log_tol,
                          Jp, Jc, Jv, Tp, Tc, Tv, T, Loc)
 
 
@@ -208,12 +215,14 @@ def _downward(Loc, z, R, child0, nchild, levels, Q, Jp, Jc, Jv, Tp, Tc, Tv, V):
         for k in prange(levels[d], levels[d + 1]):
             for c in range(child0[k], child0[k] + nchild[k]):
                 _l2l_add(Loc, k, R[k], z[c, 0] - z[k, 0], z[c, 1] - z[k, 1], z[c, 2] - z[k, 2],
-                         R[c], Q, Jp, Jc, Jv, Tp, Tc, Tv, V, Loc, c)
+                         R[c], Q, Q, Jp, Jc, Jv, Tp, Tc, Tv, V, Loc, c)
 
 
 @njit(parallel=True, fastmath=True, cache=True)
 def _targets(centers, radii, sc, sr, S, N, z, R, perm, first, count, near_ptr, near_src, leaf_of,
-             near_max, Loc, L, Q, pcap, log_tol, theta, Jp, Jc, Jv, Tp, Tc, Tv, T, V, out, targets):
+             near_max, Loc, L, Lc, Q, Qc, pcap, log_tol, theta, Jp, Jc, Jv, Tp, Tc, Tv, T, V, out, targets):
+    """out[i] (degree Q) for i in ``targets``: the near field (leaves whole or sphere by
+    sphere) plus the leaf's local expansion Loc[leaf] (degree Qc) shifted onto the sphere."""
     nt = targets.shape[0]
     for k in prange(nt):
         i = targets[translate.interleaved(k, nt)]
@@ -234,9 +243,9 @@ def _targets(centers, radii, sc, sr, S, N, z, R, perm, first, count, near_ptr, n
                     if j != i:
                         idx[n] = j
                         n += 1
-        lanes.m2l_target(i, xi, ai, sc, sr, S, idx, n, L, L, Q, pcap, N, log_tol,
+        lanes.m2l_target(i, xi, ai, sc, sr, S, idx, n, L, Lc, Q, pcap, N, log_tol,
                          Jp, Jc, Jv, Tp, Tc, Tv, T, out)
-        _l2l_add(Loc, A, R[A], xi[0] - z[A, 0], xi[1] - z[A, 1], xi[2] - z[A, 2], ai, Q,
+        _l2l_add(Loc, A, R[A], xi[0] - z[A, 0], xi[1] - z[A, 1], xi[2] - z[A, 2], ai, Qc, Q,
                  Jp, Jc, Jv, Tp, Tc, Tv, V, out, i)
 
 
@@ -246,12 +255,18 @@ def list_tolerance(tol: float) -> float:
     return float(10.0 ** (np.floor(4.0 * np.log10(tol)) / 4.0))
 
 
+def list_acceptance(L: int, tol: float) -> float:
+    """The acceptance theta of the interaction lists for spheres of degree L at tolerance tol:
+    that of the cells' degree (:func:`.spheretree.cell_degree`) at :func:`list_tolerance`."""
+    return spheretree.acceptance(spheretree.cell_degree(L), list_tolerance(tol))
+
+
 def m2l_local_fmm(centers, radii, C, L, Q, tol, tree: spheretree.SphereTree,
                   lists: InteractionLists | None = None, out=None, pcap=None, part=None, n_targets=None):
     """Local coefficients B (N, (Q+1)^2) of the potential of all other spheres on each S_i
     (as :func:`.translate.m2l_local`, pcap = L), by the FMM over ``tree``; truncation
     tolerance ``tol`` (relative, per interaction, as the pair translations').  ``lists``:
-    built for ``list_tolerance(tol)`` or any stricter tolerance (by :func:`interaction_lists`);
+    built for ``list_acceptance(L, tol)`` or any smaller theta (by :func:`interaction_lists`);
     ``pcap``: the spheres' own degree in the near field (0 for monopoles; default L); ``part``:
     a :class:`.partition.RowPartition` (MPI: this rank's cells and spheres, then allgathered);
     ``n_targets``: only the first n_targets spheres are targets (the rest sources only, e.g. wall
@@ -259,32 +274,34 @@ def m2l_local_fmm(centers, radii, C, L, Q, tol, tree: spheretree.SphereTree,
     N = len(centers)
     nt = N if n_targets is None else int(n_targets)
     pcap = L if pcap is None else int(pcap)
-    theta = spheretree.acceptance(L, list_tolerance(tol))
     if lists is None:
-        lists = interaction_lists(tree, theta)
+        lists = interaction_lists(tree, list_acceptance(L, tol))
     theta = lists.theta
     log_tol = float(np.log(tol))
-    tabs = translate.sparse_tables(L)
+    Lc = spheretree.cell_degree(L)
+    Qc = Q + Lc - L
+    tabs = translate.sparse_tables(Lc)    # (the rotations up to degree Lc + 1 >= Qc)
     Jp, Jc, Jv, Tp, Tc, Tv, T = tabs
     A = translate.exterior_coefficients(np.ascontiguousarray(C, float), radii, L)
-    P = L if theta >= 1.0 else min(L, max(1, int(np.ceil(log_tol / np.log(theta))) - 1))
-    M = spheretree.cell_multipoles(centers, radii, A, L, P, tree.z, tree.R, tree.perm, tree.first,
+    Ap = np.zeros((N, (Lc + 1) ** 2))    # the spheres' series, zero beyond degree L
+    Ap[:, :A.shape[1]] = A
+    P = Lc if theta >= 1.0 else min(Lc, max(1, int(np.ceil(log_tol / np.log(theta))) - 1))
+    M = spheretree.cell_multipoles(centers, radii, Ap, Lc, P, tree.z, tree.R, tree.perm, tree.first,
                                    tree.count, tree.child0, tree.nchild, Jp, Jc, Jv, Tp, Tc, Tv,
-                                   spheretree.m2m_table(L))
-    S = np.concatenate((A, M))
+                                   spheretree.m2m_table(Lc))
+    S = np.concatenate((Ap, M))
     sc = np.concatenate((centers, tree.z))
     sr = np.concatenate((radii, tree.R))
-    ncQ = (Q + 1) ** 2
-    Loc = np.empty((len(tree.z), ncQ))
+    Loc = np.empty((len(tree.z), (Qc + 1) ** 2))
     part = part if part is not None else RowPartition()
-    _m2l_cells(sc, sr, S, N, tree.z, tree.R, lists.m2l_ptr, lists.m2l_src, L, Q, log_tol,
+    _m2l_cells(sc, sr, S, N, tree.z, tree.R, lists.m2l_ptr, lists.m2l_src, Lc, Qc, log_tol,
                Jp, Jc, Jv, Tp, Tc, Tv, T, Loc, part.mine(len(tree.z)))
     part.gather(Loc)
-    V = l2l_table(Q)             # (sparse_tables(L) holds the rotations up to degree L + 1)
-    _downward(Loc, tree.z, tree.R, tree.child0, tree.nchild, lists.levels, Q, *tabs[:6], V)
+    V = l2l_table(Qc)
+    _downward(Loc, tree.z, tree.R, tree.child0, tree.nchild, lists.levels, Qc, *tabs[:6], V)
     if out is None:
-        out = np.empty((N, ncQ))
+        out = np.empty((N, (Q + 1) ** 2))
     _targets(centers, radii, sc, sr, S, N, tree.z, tree.R, tree.perm, tree.first, tree.count,
-             lists.near_ptr, lists.near_src, lists.leaf_of, lists.near_max, Loc, L, Q, pcap, log_tol,
-             theta, Jp, Jc, Jv, Tp, Tc, Tv, T, V, out, part.mine(nt))
+             lists.near_ptr, lists.near_src, lists.leaf_of, lists.near_max, Loc, L, Lc, Q, Qc, pcap,
+             log_tol, theta, Jp, Jc, Jv, Tp, Tc, Tv, T, V, out, part.mine(nt))
     return part.gather(out[:nt])

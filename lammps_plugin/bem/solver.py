@@ -654,7 +654,7 @@ class Solver:
         """The FMM's interaction lists for this geometry, one per quarter decade of tolerance."""
         key = fmm.list_tolerance(tol_f)
         if key not in self._lists:
-            self._lists[key] = fmm.interaction_lists(tree, spheretree.acceptance(self.L, key))
+            self._lists[key] = fmm.interaction_lists(tree, fmm.list_acceptance(self.L, key))
         return self._lists[key]
 
     def _local_monopoles(self, centers, Q, tol_f, tree=None, rows=None):
