@@ -530,7 +530,8 @@ def build(out: Path, quick: bool, tables: dict | None = None) -> str:
           "## Far field of many spheres: octree cells (N ≥ 200)", "",
           "From 200 spheres on the solver takes far spheres through the cell multipoles of an octree "
           "(lammps_plugin/bem/spheretree.py). Treecode (the default below 4,000 spheres): a cell enters a sphere's "
-          "local expansion whole when (R_cell + a_i)/distance ≤ θ = min(0.7, tol^(1/(L+1))); FMM "
+          "local expansion whole when (R_cell + a_i)/distance ≤ θ = min(0.7, tol^(1/(L_c+1))), "
+          "L_c = max(L, 13) the cells' degree; FMM "
           "(lammps_plugin/bem/fmm.py, the default from 4,000 spheres on): "
           "two cells exchange expansions (M2L, then exact L2L down to the spheres) when "
           "(R_A + R_B)/distance ≤ θ; either way the truncation is bounded by the pair translations' tolerance. "
