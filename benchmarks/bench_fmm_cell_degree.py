@@ -98,8 +98,10 @@ def main(argv=None):
     sizes = _ints(p, a.sizes, "sizes", 200)
     degrees = _ints(p, a.degrees, "degrees", 1)
     cells = _ints(p, a.cells, "cells", 0)
-    if max(degrees) > 13 or max(cells) > 20:
-        p.error("argument --degrees / --cells: allowed: degrees 1..13, cell degrees 0..20")
+    if max(degrees) > 13:
+        p.error(f"argument --degrees: {a.degrees!r}; allowed: degrees 1..13 (L = 13 is the full model, 392 nodes)")
+    if max(cells) > 13:
+        p.error(f"argument --cells: {a.cells!r}; allowed: cell degrees 0..13 (0: the spheres' own L; the solver's is 13)")
     if a.rounds < 1:
         p.error(f"argument --rounds: {a.rounds}; allowed: integers >= 1")
     return interruptible(lambda: table(sizes, degrees, cells, a.rounds))
