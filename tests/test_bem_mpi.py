@@ -35,9 +35,13 @@ if W.rank == 0:
 @pytest.mark.parametrize("ff, tree_min, wall", [("tree", 200, None), ("fmm", 200, None), ("tree", 10 ** 9, None),
                                                 ("fmm", 200, 5.0)])
 def test_distributed_solve_equals_one_rank(tmp_path, ff, tree_min, wall):
-    """(the last case with a dielectric wall 0.3 r_p below the ball: images among the sources)"""
+    """(the last case with a dielectric wall 0.3 r_p below the ball: images among the sources.)
+    The first 1-rank run only fills numba's cache: a kernel compiled in the process that runs it
+    can differ in the last bit from the same kernel loaded from the cache (measured: 5.8e-16 of
+    max |F|; docs/parallel.md: compiled and cached machine code need not contract alike), and the
+    ranks below all load it from the cache."""
     out = {}
-    for ranks in (1, 2, 3):
+    for ranks in (1, 1, 2, 3):
         f = tmp_path / f"F{ranks}.npy"
         code = CHILD.format(root=str(ROOT), n=300, ff=ff, tree_min=tree_min, out=str(f), wall=wall)
         cmd = [sys.executable, "-c", code] if ranks == 1 else [str(BIN / "mpirun"), "-np", str(ranks),
