@@ -34,7 +34,10 @@ fragments, first with each fragment's two largest |e| (its largest |d - mean d|)
 is below EPS its pairs cannot reach EPS; where it is not, only the pairs whose two spheres
 can both reach it are measured one by one (a sphere with |e_i| + max |e| below the bound
 cannot be in a pair over it), without storing
-anything per pair.  So the decision is the all-pairs one (m < EPS exactly when every pair's
+anything per pair; in a fragment of more than ``PRUNE_MIN`` spheres (its members sorted by x at
+the last solve) sphere i only against those within (|e_i| + max |e|)/(EPS - a_i) + r_i + max r - r_p
+of it at the last solve (a farther pair's m is below its threshold): O(n) candidates instead of
+O(n^2) (2.8x less time a held callback on frames of the 1,000-primary impact, docs/performance.md).  So the decision is the all-pairs one (m < EPS exactly when every pair's
 m is), and while m < EPS no far pair can have come into contact (EPS <= 0.1 < LINK_GAP /
 (LINK_GAP + 1)): the closest gap is searched over the near pairs only, and over every pair
 once a far pair has moved by EPS.
@@ -510,9 +513,16 @@ def write_held_grouped(forces_last, members, first, R, order, f_out):
             f_out[o, 2] = r20 * f0 + r21 * f1 + r22 * f2
 
 
+#: fragments of more spheres than this keep their members sorted by x at the last solve, and
+#: :func:`hold_near` measures a far pair of theirs one by one only where its spheres are close
+#: enough at the last solve for the pair to reach its threshold (O(n^2) -> ~O(n) candidates)
+PRUNE_MIN = 64
+
+
 class HoldState:
     """What the linear-cost rule keeps from a solve: the positions [m], forces [N], fragment
-    labels, the near pairs (pi < pj) with 1/denom^2 [1/m^2], the fragments' far-gap bounds
+    labels (members sorted by x inside fragments of more than PRUNE_MIN spheres), the near
+    pairs (pi < pj) with 1/denom^2 [1/m^2], the fragments' far-gap bounds
     gfar (ncomp, ncomp) [m], their rotations R (ncomp, 3, 3), and params = (eps, r_p [m],
     LINK_GAP r_p [m], z_w [m] of a wall or -inf, 1.0 with an applied field else 0.0) --
     contiguous arrays, as the compiled callback reads them."""
@@ -540,6 +550,9 @@ class HoldState:
         ncomp = int(self.labels.max()) + 1 if n else 1
         self.R = identity_rotations(ncomp)
         self.members, self.first = group_by_label(self.labels, ncomp)
+        for c in np.flatnonzero(np.diff(self.first) > PRUNE_MIN):   # by x at the last solve
+            seg = self.members[self.first[c]:self.first[c + 1]]
+            seg[:] = seg[np.argsort(self.pos_last[seg, 0], kind="stable")]
         z = np.zeros((ncomp, 3))
         np.add.at(z, self.labels, self.pos_last)
         z /= np.bincount(self.labels, minlength=ncomp)[:, None]
@@ -557,6 +570,48 @@ def _scaled_motion(pos, pos_last, radii, rp, labels, R, debt, eps, i, j):
     m = math.sqrt(_pair_motion2(pos, pos_last, radii, rp, labels, R, i, j))
     a = max(debt[i], debt[j])
     return m * (eps / (eps - a)) if a > 0.0 else m
+
+
+@njit(cache=True)
+def _fragment_pairs_pruned(pos, pos_last, radii, rp, labels, R, debt, eps, G, members, lo, hi, ws, e1, cut2):
+    """:func:`hold_near`'s far pairs of one fragment, members[lo:hi] sorted by x at the last
+    solve: the same candidates (|e_i|, |e_j| >= the cut, i the tighter sphere, a_j <= a_i),
+    each i only against the spheres j within
+        |r_ij^last| <= (|e_i| + max |e|) / (eps - a_i) + r_i + max r - r_p:
+    farther, m_ij <= (|e_i| + |e_j|) / (|r_ij^last| - r_i - r_j + r_p) < eps - a_i, below its
+    threshold.  Returns the largest scaled m_ij measured (0 if none)."""
+    rmax = 0.0
+    for u in range(lo, hi):
+        rmax = max(rmax, radii[members[u]])
+    worst = 0.0
+    for t in range(lo, hi):
+        i = members[t]
+        if ws[i, 3] < cut2:
+            continue
+        own = (G + rp) * (eps - debt[i]) - e1
+        if own > 0.0 and ws[i, 3] < own * own:
+            continue
+        reach = (math.sqrt(ws[i, 3]) + e1) / (eps - debt[i]) + radii[i] + rmax - rp
+        xi, yi, zi = pos_last[i, 0], pos_last[i, 1], pos_last[i, 2]
+        a = lo                                  # the first member with x >= xi - reach
+        b = hi
+        while a < b:
+            mid = (a + b) // 2
+            if pos_last[members[mid], 0] < xi - reach:
+                a = mid + 1
+            else:
+                b = mid
+        for u in range(a, hi):
+            j = members[u]
+            dx = pos_last[j, 0] - xi
+            if dx > reach:
+                break
+            if ws[j, 3] >= cut2 and (debt[j] < debt[i] or (debt[j] == debt[i] and u > t)):
+                dy = pos_last[j, 1] - yi
+                dz = pos_last[j, 2] - zi
+                if dx * dx + dy * dy + dz * dz <= reach * reach:
+                    worst = max(worst, _scaled_motion(pos, pos_last, radii, rp, labels, R, debt, eps, i, j))
+    return worst
 
 
 @njit(cache=True)
@@ -658,17 +713,21 @@ def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, members,
             e1 = fs[4, c]
             cut = K - e1
             cut2 = cut * cut if cut > 0.0 else 0.0
-            for t in range(first[c], first[c + 1]):
-                i = members[t]
-                if ws[i, 3] < cut2:
-                    continue
-                own = (G + rp) * (eps - debt[i]) - e1
-                if own > 0.0 and ws[i, 3] < own * own:
-                    continue
-                for u in range(first[c], first[c + 1]):
-                    j = members[u]
-                    if ws[j, 3] >= cut2 and (debt[j] < debt[i] or (debt[j] == debt[i] and u > t)):
-                        m = max(m, _scaled_motion(pos, pos_last, radii, rp, labels, R, debt, eps, i, j))
+            if first[c + 1] - first[c] > PRUNE_MIN:
+                m = max(m, _fragment_pairs_pruned(pos, pos_last, radii, rp, labels, R, debt, eps, G, members,
+                                                  first[c], first[c + 1], ws, e1, cut2))
+            else:
+                for t in range(first[c], first[c + 1]):
+                    i = members[t]
+                    if ws[i, 3] < cut2:
+                        continue
+                    own = (G + rp) * (eps - debt[i]) - e1
+                    if own > 0.0 and ws[i, 3] < own * own:
+                        continue
+                    for u in range(first[c], first[c + 1]):
+                        j = members[u]
+                        if ws[j, 3] >= cut2 and (debt[j] < debt[i] or (debt[j] == debt[i] and u > t)):
+                            m = max(m, _scaled_motion(pos, pos_last, radii, rp, labels, R, debt, eps, i, j))
         a0, a1, a2, dm = fs[0, c], fs[1, c], fs[2, c], fs[3, c]
         cu = _u(c)
         hit = 0

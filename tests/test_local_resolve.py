@@ -143,6 +143,47 @@ def test_hold_with_held_motions_decides_as_every_pair_against_its_own_threshold(
     assert min(seen.values()) >= 10, seen
 
 
+def test_big_fragment_hold_decides_as_every_pair():
+    """The 500-primary agglomerate, one fragment (more than update_rule.PRUNE_MIN spheres: its
+    far pairs measured only within their reach at the last solve): strained, jittered, five
+    spheres kicked, held motions random or 0.9 eps on all but the kicked spheres and their
+    neighbours (so that far pairs decide). hold_near holds exactly when held_motion over every
+    pair is below eps, and its m never exceeds it (1e-8: the cancellation in x - R x_last at
+    motions ~1e-13 m); both outcomes occur where far pairs were measured. With the reach cut to
+    0.3 of itself a far pair over its threshold is missed (checked by hand)."""
+    from lammps_plugin.agglomerate import read_data
+    from lammps_plugin.update_rule import PRUNE_MIN
+
+    x0 = read_data(INPUTS_DIR / "agglomerates" / "agglomerate_np500_seed1.data").positions.copy()
+    r = np.full(len(x0), RP)
+    rng = np.random.default_rng(3)
+    eps = 3e-3
+    base = HoldState(x0, np.zeros_like(x0), r, RP, eps)
+    assert np.diff(base.first).max() > PRUNE_MIN
+    seen = {(status, held): 0 for status in (0, 1) for held in (False, True)}
+    for trial in range(120):
+        kick = rng.choice(len(x0), 5, replace=False)
+        if trial % 2:
+            debt = rng.uniform(0, 0.9 * eps, len(x0)) * (rng.uniform(size=len(x0)) < 0.3)
+        else:
+            debt = np.full(len(x0), 0.9 * eps)
+            fresh = np.isin(base.pi, kick) | np.isin(base.pj, kick)
+            debt[kick] = 0.0
+            debt[base.pi[fresh]] = debt[base.pj[fresh]] = 0.0
+        st = HoldState(x0, rng.standard_normal(x0.shape), r, RP, eps, debt=debt)
+        A = rng.standard_normal((3, 3))
+        S = (A + A.T) / 2 * 10 ** rng.uniform(-6, -3.5)
+        x = x0 + (x0 - x0.mean(0)) @ S.T + rng.standard_normal(x0.shape) * RP * 10 ** rng.uniform(-8, -5)
+        x[kick] += rng.standard_normal((5, 3)) * RP * 10 ** rng.uniform(-4, -2.7)
+        out = np.zeros_like(x)
+        status, m, *_ = hold_near(x, st.pos_last, st.forces_last, st.pi, st.pj, st.inv_d2, st.gfar, st.labels,
+                                  st.members, st.first, st.R, st.params, r, st.debt, np.arange(len(x)), out)
+        want = held_motion(x, x0, r, RP, st.labels, st.R, st.debt, eps)
+        assert (m < eps) == (want < eps) and m <= want * (1 + 1e-8), (m, want)
+        seen[status, bool(m < eps)] += 1
+    assert seen[1, False] >= 10 and seen[1, True] >= 10, seen
+
+
 def test_held_motion_lowers_the_pairs_threshold():
     """A near pair whose sphere was held through a = 0.6 eps holds only while its own m stays
     below eps - a = 0.4 eps: moved to 0.3 eps it holds, to 0.5 eps not; a >= eps is refused;
