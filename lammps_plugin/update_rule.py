@@ -572,6 +572,17 @@ def _scaled_motion(pos, pos_last, radii, rp, labels, R, debt, eps, i, j):
     return m * (eps / (eps - a)) if a > 0.0 else m
 
 
+@njit(cache=True, inline="always")
+def _may_reach(ws, i, cut2, G, rp, eps, debt, e1):
+    """Whether sphere i of a fragment (|e_i|^2 = ws[i, 3], max |e| = e1) can be the tighter
+    sphere of a far pair over its threshold: |e_i| >= the fragment's cut and |e_i| + max |e| >=
+    (G + r_p)(eps - a_i)."""
+    if ws[i, 3] < cut2:
+        return False
+    own = (G + rp) * (eps - debt[i]) - e1
+    return not (own > 0.0 and ws[i, 3] < own * own)
+
+
 @njit(cache=True)
 def _fragment_pairs_pruned(pos, pos_last, radii, rp, labels, R, debt, eps, G, members, lo, hi, ws, e1, cut2):
     """:func:`hold_near`'s far pairs of one fragment, members[lo:hi] sorted by x at the last
@@ -586,10 +597,7 @@ def _fragment_pairs_pruned(pos, pos_last, radii, rp, labels, R, debt, eps, G, me
     worst = 0.0
     for t in range(lo, hi):
         i = members[t]
-        if ws[i, 3] < cut2:
-            continue
-        own = (G + rp) * (eps - debt[i]) - e1
-        if own > 0.0 and ws[i, 3] < own * own:
+        if not _may_reach(ws, i, cut2, G, rp, eps, debt, e1):
             continue
         reach = (math.sqrt(ws[i, 3]) + e1) / (eps - debt[i]) + radii[i] + rmax - rp
         xi, yi, zi = pos_last[i, 0], pos_last[i, 1], pos_last[i, 2]
@@ -719,10 +727,7 @@ def hold_near(pos, pos_last, forces_last, pi, pj, inv_d2, gfar, labels, members,
             else:
                 for t in range(first[c], first[c + 1]):
                     i = members[t]
-                    if ws[i, 3] < cut2:
-                        continue
-                    own = (G + rp) * (eps - debt[i]) - e1
-                    if own > 0.0 and ws[i, 3] < own * own:
+                    if not _may_reach(ws, i, cut2, G, rp, eps, debt, e1):
                         continue
                     for u in range(first[c], first[c + 1]):
                         j = members[u]
