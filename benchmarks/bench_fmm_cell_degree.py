@@ -76,10 +76,10 @@ def table(sizes, degrees, cells, rounds):
                 # every M2L into a cell serves the spheres below it: count per sphere along its path
                 m2l_cell = np.diff(li.m2l_ptr)
                 up = np.zeros(len(tree.z), np.int64)
+                up[0] = m2l_cell[0]
                 for k in range(len(tree.z)):                      # breadth first: parents first
                     for c in range(tree.child0[k], tree.child0[k] + tree.nchild[k]):
                         up[c] = up[k] + m2l_cell[c]
-                up[0] = m2l_cell[0]
                 m2l = float(np.mean(up[li.leaf_of]))
                 err = np.abs(out[cd] - ref).max() / np.abs(ref).max()
                 base = best[cells[0]]

@@ -603,6 +603,7 @@ def check_study(out: Path) -> None:
     without its line end: the sweeps' writer ends every row), or a folder that
     cannot be written (tables.md and the figures go there)."""
     import csv
+    import io
 
     from lammps_plugin.postprocess import cli
     from lammps_plugin.postprocess.runfolder import AnalysisError
@@ -621,7 +622,7 @@ def check_study(out: Path) -> None:
         try:
             with open(path, newline="", encoding="utf-8") as fh:
                 text = fh.read()
-            rows = list(csv.reader(text.splitlines(keepends=True)))
+            rows = list(csv.reader(io.StringIO(text, newline="")))
         except UnicodeDecodeError:
             raise AnalysisError(path, "is not a text CSV file", "restore the table the sweep wrote") from None
         except (OSError, csv.Error) as exc:

@@ -37,7 +37,9 @@ cannot be in a pair over it), without storing
 anything per pair; in a fragment of more than ``PRUNE_MIN`` spheres (its members sorted by x at
 the last solve) sphere i only against those within (|e_i| + max |e|)/(EPS - a_i) + r_i + max r - r_p
 of it at the last solve (a farther pair's m is below its threshold): O(n) candidates instead of
-O(n^2) (2.8x less time a held callback on frames of the 1,000-primary impact, docs/performance.md).  So the decision is the all-pairs one (m < EPS exactly when every pair's
+O(n^2) (2.8x less time a held callback on frames of the 1,000-primary impact, docs/performance.md;
+smaller fragments keep the all-against-all loop and their members' order, so their results stay
+the same to the bit).  So the decision is the all-pairs one (m < EPS exactly when every pair's
 m is), and while m < EPS no far pair can have come into contact (EPS <= 0.1 < LINK_GAP /
 (LINK_GAP + 1)): the closest gap is searched over the near pairs only, and over every pair
 once a far pair has moved by EPS.
